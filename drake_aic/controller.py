@@ -1,0 +1,136 @@
+"""Control by free-energy descent: the torque a."""
+
+import numpy as np
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from drake_aic import free_energy as fe
+from drake_aic._systems import NamedParameters, all_finite, clip, exceeds
+
+
+@TemplateSystem.define("ActiveInferenceController_")
+def ActiveInferenceController_(T):
+    class Impl(LeafSystem_[T], NamedParameters):
+        """Action update a ← clip(a − h κ_a (Σ_o⁻¹ ε_o + Σ_o'⁻¹ ε_o')), paper eq. (10)–(11).
+
+        .. pydrake_system::
+
+            name: controller
+            input_ports:
+            - observation
+            - belief
+            - sensory_precision
+            output_ports:
+            - actuation
+            - equivalent_pid_gains
+            - clipped_steps
+
+        Ports (n joints): ``observation`` = [o; o'] (2n), ``belief`` =
+        [μ; μ'; μ''] (3n), ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹]
+        (2n). ``actuation`` = a (n), the state, so the block has no direct
+        feedthrough. ``equivalent_pid_gains`` = [κ_a Σ_o'⁻¹; κ_a Σ_o⁻¹] (2n): the
+        P and I gains of the PI controller this law becomes when τ⁻¹ → ∞
+        (paper §IV-E). ``clipped_steps`` (n): per joint, how many updates
+        so far hit ``action_limit``; clipping is never silent.
+
+        State: a (n) and the clip counts (n), updated by forward Euler every
+        ``time_step`` seconds; after each step a is clipped to
+        [−action_limit, action_limit] as in both published codes (the clip
+        also stops the integral action from winding up). Numeric parameters:
+        ``kappa_a`` (1/s), ``action_limit``.
+
+        A NaN or infinite value on any input raises ``RuntimeError`` naming
+        the port, so no NaN ever reaches a torque command.
+
+        Args:
+            num_joints: n.
+            time_step: update period h (s).
+            initial_action: a(0) (n).
+            kappa_a, action_limit: default parameter values (scalar or n).
+        """
+
+        def _construct(
+            self,
+            num_joints=1,
+            time_step=1e-3,
+            initial_action=None,
+            kappa_a=1.0,
+            action_limit=np.inf,
+            converter=None,
+        ):
+            LeafSystem_[T].__init__(self, converter)
+            n = int(num_joints)
+            self._init_parameters(T)
+            self._args = dict(
+                num_joints=n,
+                time_step=float(time_step),
+                initial_action=np.zeros(n) if initial_action is None else np.asarray(initial_action, float),
+                kappa_a=np.broadcast_to(kappa_a, n).astype(float),
+                action_limit=np.broadcast_to(action_limit, n).astype(float),
+            )
+            a = self._args
+            self._n = n
+
+            self._observation = self.DeclareVectorInputPort("observation", 2 * n)
+            self._belief = self.DeclareVectorInputPort("belief", 3 * n)
+            self._sensory_precision = self.DeclareVectorInputPort("sensory_precision", 2 * n)
+
+            self._action = self.DeclareDiscreteState(BasicVector_[T](a["initial_action"]))
+            self._clips = self.DeclareDiscreteState(n)
+            self._declare_parameter("kappa_a", a["kappa_a"])
+            self._declare_parameter("action_limit", a["action_limit"])
+
+            self.DeclareStateOutputPort("actuation", self._action)
+            self.DeclareVectorOutputPort(
+                "equivalent_pid_gains",
+                2 * n,
+                self._calc_gains,
+                prerequisites_of_calc={self._sensory_precision.ticket(), self.all_parameters_ticket()},
+            )
+            self.DeclareStateOutputPort("clipped_steps", self._clips)
+            self.DeclarePeriodicDiscreteUpdateEvent(a["time_step"], 0.0, self._update)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, **other._args, converter=converter)
+
+        def _calc_gains(self, context, output):
+            p = self._sensory_precision.Eval(context)
+            kp, ki = fe.equivalent_pid_gains(self.get_parameter(context, "kappa_a"), p[: self._n], p[self._n :])
+            output.SetFromVector(np.concatenate([kp, ki]))
+
+        def _update(self, context, discrete_state):
+            n = self._n
+            obs = self._observation.Eval(context)
+            belief_vec = self._belief.Eval(context)
+            p = self._sensory_precision.Eval(context)
+            if not all_finite(obs, belief_vec, p):
+                bad = [
+                    port.get_name()
+                    for port, value in (
+                        (self._observation, obs),
+                        (self._belief, belief_vec),
+                        (self._sensory_precision, p),
+                    )
+                    if not all_finite(value)
+                ]
+                raise RuntimeError(
+                    f"controller: non-finite value on input port(s) {bad} at t = {context.get_time():.6g} s; "
+                    "refusing to compute a torque from it"
+                )
+            belief = fe.Belief.from_vector(belief_vec, n)
+            errors = fe.sensory_prediction_errors(obs[:n], obs[n:], belief)
+            precisions = fe.Precisions(o=p[:n], o_prime=p[n:], mu=None, mu_prime=None)
+            a = context.get_discrete_state(self._action).get_value()
+            a_new = a + self._args["time_step"] * fe.action_rate(
+                errors, precisions, self.get_parameter(context, "kappa_a")
+            )
+            limit = self.get_parameter(context, "action_limit")
+            clipped = exceeds(a_new, -limit, limit)
+            discrete_state.get_mutable_vector(self._action).SetFromVector(clip(a_new, -limit, limit))
+            counts = context.get_discrete_state(self._clips).get_value()
+            discrete_state.get_mutable_vector(self._clips).SetFromVector(counts + clipped)
+
+    return Impl
+
+
+ActiveInferenceController = ActiveInferenceController_[None]

@@ -1,0 +1,251 @@
+"""Builds the closed loop: plant → sensor → estimator/learner/controller → plant.
+
+::
+
+    plant.state ─► sensor ─► observation ─┬─► estimator ─► belief ─┬─► controller ─► actuation ─► plant
+                                          ├─► learner  ◄───────────┘        ▲
+    target ───────────────────────────────┴──────► (estimator, learner)     │
+    learner.sensory_precision ─► estimator, controller;  learner.tau_inverse ─► estimator
+    estimator.prior_precision ─► learner
+
+Subsystem names: ``plant``, ``sensor``, ``target``, ``estimator``,
+``controller``, ``learner`` (plus ``log_<signal>`` loggers and, for the
+Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
+``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
+``PidController`` under the name ``controller``, on the same plant and sensor.
+"""
+
+from dataclasses import dataclass, field
+
+import numpy as np
+from pydrake.common import RandomGenerator
+from pydrake.systems.controllers import PidController
+from pydrake.systems.framework import Diagram, DiagramBuilder
+from pydrake.systems.primitives import (
+    Adder,
+    ConstantVectorSource,
+    Gain,
+    LogVectorOutput,
+    MatrixGain,
+    PassThrough,
+    RandomSource,
+)
+from pydrake.common import RandomDistribution
+
+from drake_aic.config import Scenario
+from drake_aic.controller import ActiveInferenceController
+from drake_aic.estimator import FreeEnergyEstimator
+from drake_aic.learner import HyperparameterLearner
+from drake_aic.plants import PlantPorts
+from drake_aic.targets import add_target_source
+
+
+@dataclass
+class AicDiagram:
+    """A built diagram, its scenario, and handles to what a user logs and tunes."""
+
+    diagram: Diagram
+    scenario: Scenario
+    plant_ports: PlantPorts
+    loggers: dict = field(default_factory=dict)
+
+    def system(self, name: str):
+        return self.diagram.GetSubsystemByName(name)
+
+    def create_context(self):
+        """A root context with the scenario's initial state and noise seed."""
+        s = self.scenario
+        context = self.diagram.CreateDefaultContext()
+        self.diagram.SetRandomContext(context, RandomGenerator(s.seed))
+        plant = self.plant_ports.plant
+        plant_context = plant.GetMyMutableContextFromRoot(context)
+        plant.SetPositions(plant_context, s.per_joint("initial_position"))
+        plant.SetVelocities(plant_context, s.per_joint("initial_velocity"))
+        if hasattr(self.plant_ports, "initialize"):
+            self.plant_ports.initialize(context)
+        if s.controller in ("pid", "pd"):
+            _initialize_pid_integral(self, context)
+        return context
+
+    def log(self, name: str, context) -> tuple[np.ndarray, np.ndarray]:
+        """(sample times, data) of logger ``name`` in ``context``."""
+        log = self.loggers[name].FindLog(context)
+        return log.sample_times(), log.data()
+
+
+def add_sensor(builder, state_port, scenario: Scenario):
+    """Adds ``sensor``: o = q + w, o' = v + w', w ~ N(0, noise_std²), sampled each step."""
+    n = scenario.num_joints
+    std = scenario.per_joint("noise_std")
+    inner = DiagramBuilder()
+    if np.any(std > 0):
+        noise = inner.AddNamedSystem(
+            "noise", RandomSource(RandomDistribution.kGaussian, 2 * n, sampling_interval_sec=scenario.time_step)
+        )
+        scale = inner.AddNamedSystem("noise_std", Gain(np.concatenate([std, std])))
+        add = inner.AddNamedSystem("add_noise", Adder(2, 2 * n))
+        inner.Connect(noise.get_output_port(), scale.get_input_port())
+        inner.Connect(scale.get_output_port(), add.get_input_port(1))
+        inner.ExportInput(add.get_input_port(0), "state")
+        inner.ExportOutput(add.get_output_port(), "observation")
+    else:
+        through = inner.AddNamedSystem("noiseless", PassThrough(2 * n))
+        inner.ExportInput(through.get_input_port(), "state")
+        inner.ExportOutput(through.get_output_port(), "observation")
+    sensor = builder.AddNamedSystem("sensor", inner.Build())
+    builder.Connect(state_port, sensor.get_input_port())
+    return sensor.get_output_port()
+
+
+def add_plant(builder, scenario: Scenario) -> PlantPorts:
+    if scenario.plant == "msd":
+        from drake_aic.plants.msd import add_mass_spring_damper
+
+        m = scenario.msd
+        return add_mass_spring_damper(
+            builder, mass=m.mass, stiffness=m.stiffness, damping=m.damping, time_step=scenario.time_step
+        )
+    from drake_aic.plants.panda import add_panda
+
+    return add_panda(builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass)
+
+
+def add_active_inference(builder, scenario: Scenario, observation, target):
+    """Adds ``estimator``, ``controller`` and ``learner`` and wires them to each other."""
+    s, n = scenario, scenario.num_joints
+    q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
+    mu0 = s.per_joint("initial_mu") if s.initial_mu else q0
+    mu_p0 = s.per_joint("initial_mu_prime") if s.initial_mu_prime else v0
+    estimator = builder.AddNamedSystem(
+        "estimator",
+        FreeEnergyEstimator(
+            num_joints=n,
+            time_step=s.time_step,
+            initial_belief=np.concatenate([mu0, mu_p0, s.per_joint("initial_mu_pp")]),
+            kappa_mu=s.per_joint("kappa_mu"),
+            sigma_mu_inv=s.per_joint("sigma_mu_inv"),
+            sigma_mu_prime_inv=s.per_joint("sigma_mu_prime_inv"),
+            pid_joints=s.pid_joints,
+            log_det=s.log_det_terms,
+        ),
+    )
+    controller = builder.AddNamedSystem(
+        "controller",
+        ActiveInferenceController(
+            num_joints=n,
+            time_step=s.time_step,
+            initial_action=s.per_joint("initial_action"),
+            kappa_a=s.per_joint("kappa_a"),
+            action_limit=s.per_joint("action_limit"),
+        ),
+    )
+    learner = builder.AddNamedSystem(
+        "learner",
+        HyperparameterLearner(
+            num_joints=n,
+            time_step=s.time_step,
+            sigma_o_inv=s.per_joint("sigma_o_inv"),
+            sigma_o_prime_inv=s.per_joint("sigma_o_prime_inv"),
+            tau_inv=s.per_joint("tau_inv"),
+            learn=s.learn,
+            kappa_sigma=s.per_joint("kappa_sigma"),
+            kappa_tau=s.per_joint("kappa_tau"),
+            precision_min=s.per_joint("precision_min"),
+            precision_max=s.per_joint("precision_max"),
+            tau_inv_min=s.per_joint("tau_inv_min"),
+            log_det=s.log_det_terms,
+        ),
+    )
+    connect = builder.Connect
+    for block in (estimator, controller, learner):
+        connect(observation, block.GetInputPort("observation"))
+    connect(target, estimator.GetInputPort("target"))
+    connect(target, learner.GetInputPort("target"))
+    connect(learner.GetOutputPort("sensory_precision"), estimator.GetInputPort("sensory_precision"))
+    connect(learner.GetOutputPort("sensory_precision"), controller.GetInputPort("sensory_precision"))
+    connect(learner.GetOutputPort("tau_inverse"), estimator.GetInputPort("tau_inverse"))
+    connect(estimator.GetOutputPort("belief"), controller.GetInputPort("belief"))
+    connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
+    connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
+    return estimator, controller, learner
+
+
+def drake_pid_gains(scenario: Scenario):
+    """kp, ki, kd of the Drake controller: the scenario's, else the AIC's equivalent PI gains."""
+    s = scenario
+    kappa_a = s.per_joint("kappa_a")
+    kp = s.per_joint("kp") if s.kp else kappa_a * s.per_joint("sigma_o_prime_inv")
+    ki = s.per_joint("ki") if s.ki else kappa_a * s.per_joint("sigma_o_inv")
+    kd = s.per_joint("kd") if s.kd else np.zeros(s.num_joints)
+    if s.controller == "pd":
+        ki = np.zeros(s.num_joints)
+    return kp, ki, kd
+
+
+def add_drake_pid(builder, scenario: Scenario, observation, target):
+    """Adds Drake's ``PidController`` as ``controller``, desired state [μ_d; 0]."""
+    n = scenario.num_joints
+    kp, ki, kd = drake_pid_gains(scenario)
+    pid = builder.AddNamedSystem("controller", PidController(kp=kp, ki=ki, kd=kd))
+    desired = builder.AddNamedSystem("desired_state", MatrixGain(np.vstack([np.eye(n), np.zeros((n, n))])))
+    builder.Connect(target, desired.get_input_port())
+    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(observation, pid.get_input_port_estimated_state())
+    return pid
+
+
+def _initialize_pid_integral(aic: AicDiagram, context):
+    """Starts the PID's integral so its first output equals the scenario's initial action,
+    as the AIC's integrated action does (a(0) = initial_action)."""
+    s = aic.scenario
+    kp, ki, _ = drake_pid_gains(s)
+    if not np.any(ki > 0):
+        return
+    e0 = aic.system("target").get_output_port().Eval(aic.system("target").GetMyContextFromRoot(context))
+    e0 = e0 - s.per_joint("initial_position")
+    integral = np.where(ki > 0, (s.per_joint("initial_action") - kp * e0) / np.where(ki > 0, ki, 1.0), 0.0)
+    pid_context = aic.system("controller").GetMyMutableContextFromRoot(context)
+    pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
+
+
+def build_diagram(scenario: Scenario) -> AicDiagram:
+    """Builds the scenario's whole diagram, with loggers sampling every control step."""
+    s = scenario
+    builder = DiagramBuilder()
+    plant_ports = add_plant(builder, s)
+    observation = add_sensor(builder, plant_ports.state, s)
+    target = add_target_source(builder, s)
+    signals = {"state": plant_ports.state, "observation": observation, "target": target}
+
+    if s.controller == "aic":
+        estimator, controller, learner = add_active_inference(builder, s, observation, target)
+        actuation = controller.GetOutputPort("actuation")
+        signals.update(
+            belief=estimator.GetOutputPort("belief"),
+            prediction_errors=estimator.GetOutputPort("prediction_errors"),
+            free_energy=estimator.GetOutputPort("free_energy"),
+            actuation=actuation,
+            clipped_steps=controller.GetOutputPort("clipped_steps"),
+            equivalent_pid_gains=controller.GetOutputPort("equivalent_pid_gains"),
+            sensory_precision=learner.GetOutputPort("sensory_precision"),
+            tau_inverse=learner.GetOutputPort("tau_inverse"),
+        )
+    else:
+        actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
+        signals["actuation"] = actuation
+
+    if s.close_loop:
+        builder.Connect(actuation, plant_ports.actuation)
+    else:
+        zero = builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(s.num_joints)))
+        builder.Connect(zero.get_output_port(), plant_ports.actuation)
+    signals.update(plant_ports.reports)
+
+    loggers = {}
+    for name, port in signals.items():
+        logger = LogVectorOutput(port, builder, publish_period=s.time_step)
+        logger.set_name(f"log_{name}")
+        loggers[name] = logger
+    diagram = builder.Build()
+    diagram.set_name(f"aic_{s.plant}")
+    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=loggers)

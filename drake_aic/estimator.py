@@ -1,0 +1,196 @@
+"""State estimation by free-energy descent: the belief μ̃ = (μ, μ', μ'')."""
+
+import numpy as np
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from drake_aic import free_energy as fe
+from drake_aic._systems import NamedParameters
+
+
+@TemplateSystem.define("FreeEnergyEstimator_")
+def FreeEnergyEstimator_(T):
+    class Impl(LeafSystem_[T], NamedParameters):
+        """Belief update μ̃ ← μ̃ + h (Dμ̃ − κ_μ ∂F/∂μ̃), paper eq. (8)–(9) (corrected).
+
+        .. pydrake_system::
+
+            name: estimator
+            input_ports:
+            - observation
+            - target
+            - sensory_precision
+            - tau_inverse
+            output_ports:
+            - belief
+            - prediction_errors
+            - free_energy
+            - prior_precision
+
+        Ports (n joints): ``observation`` = [o; o'] (2n), ``target`` = μ_d (n),
+        ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹] (2n), ``tau_inverse``
+        = diag τ⁻¹ (n). ``belief`` = [μ; μ'; μ''] (3n), ``prediction_errors`` =
+        [ε_o; ε_o'; ε_μ; ε_μ'] (4n), ``free_energy`` = F (1, eq. (6), log-det
+        terms included unless ``log_det=False``), ``prior_precision`` =
+        [diag Σ_μ⁻¹; diag Σ_μ'⁻¹] (2n), read from this block's parameters so
+        the learner uses the same numbers.
+
+        State: the belief (3n), updated by forward Euler every ``time_step``
+        seconds. Numeric parameters (per joint, in the Context): ``kappa_mu``
+        (1/s), ``sigma_mu_inv``, ``sigma_mu_prime_inv``.
+
+        Modes: joints listed in ``pid_joints`` are in the τ⁻¹ → ∞ limit. Their
+        belief is μ = μ_d, μ' = μ'' = 0 exactly (read from ``target`` at the
+        same instant), their prior errors are 0, and their ``tau_inverse``
+        input is ignored. τ⁻¹ = 0 needs no mode: it is the filter limit as it
+        stands. Every math expression comes from :mod:`drake_aic.free_energy`.
+
+        Args:
+            num_joints: n.
+            time_step: update period h (s).
+            initial_belief: μ̃(0) (3n).
+            kappa_mu, sigma_mu_inv, sigma_mu_prime_inv: default parameter
+                values (scalars or n-vectors).
+            pid_joints: boolean mask (n) of joints in the τ⁻¹ → ∞ limit.
+            log_det: include the −ln|P| terms in F.
+        """
+
+        def _construct(
+            self,
+            num_joints=1,
+            time_step=1e-3,
+            initial_belief=None,
+            kappa_mu=1.0,
+            sigma_mu_inv=1.0,
+            sigma_mu_prime_inv=1.0,
+            pid_joints=None,
+            log_det=True,
+            converter=None,
+        ):
+            LeafSystem_[T].__init__(self, converter)
+            n = int(num_joints)
+            self._init_parameters(T)
+            self._args = dict(
+                num_joints=n,
+                time_step=float(time_step),
+                initial_belief=np.zeros(3 * n) if initial_belief is None else np.asarray(initial_belief, float),
+                kappa_mu=np.broadcast_to(kappa_mu, n).astype(float),
+                sigma_mu_inv=np.broadcast_to(sigma_mu_inv, n).astype(float),
+                sigma_mu_prime_inv=np.broadcast_to(sigma_mu_prime_inv, n).astype(float),
+                pid_joints=np.zeros(n, bool) if pid_joints is None else np.asarray(pid_joints, bool),
+                log_det=bool(log_det),
+            )
+            a = self._args
+            self._n = n
+            self._pid = a["pid_joints"]
+            self._any_pid = bool(np.any(self._pid))
+            self._log_det = a["log_det"]
+
+            self._observation = self.DeclareVectorInputPort("observation", 2 * n)
+            self._target = self.DeclareVectorInputPort("target", n)
+            self._sensory_precision = self.DeclareVectorInputPort("sensory_precision", 2 * n)
+            self._tau_inverse = self.DeclareVectorInputPort("tau_inverse", n)
+
+            self._state = self.DeclareDiscreteState(BasicVector_[T](a["initial_belief"]))
+            for name in ("kappa_mu", "sigma_mu_inv", "sigma_mu_prime_inv"):
+                self._declare_parameter(name, a[name])
+
+            state_ticket = self.discrete_state_ticket(self._state)
+            belief_deps = {state_ticket}
+            if self._any_pid:
+                belief_deps.add(self._target.ticket())
+            self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=belief_deps)
+            error_deps = belief_deps | {self._observation.ticket(), self._target.ticket(), self._tau_inverse.ticket()}
+            self.DeclareVectorOutputPort(
+                "prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=error_deps
+            )
+            self.DeclareVectorOutputPort(
+                "free_energy",
+                1,
+                self._calc_free_energy,
+                prerequisites_of_calc=error_deps | {self._sensory_precision.ticket(), self.all_parameters_ticket()},
+            )
+            self.DeclareVectorOutputPort(
+                "prior_precision",
+                2 * n,
+                self._calc_prior_precision,
+                prerequisites_of_calc={self.all_parameters_ticket()},
+            )
+            self.DeclarePeriodicDiscreteUpdateEvent(a["time_step"], 0.0, self._update)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, **other._args, converter=converter)
+
+        # --- evaluation helpers -------------------------------------------
+        def _belief(self, context) -> fe.Belief:
+            x = context.get_discrete_state(self._state).get_value()
+            belief = fe.Belief.from_vector(x, self._n)
+            if self._any_pid:
+                limit = fe.pid_limit_belief(self._target.Eval(context))
+                belief = fe.Belief(*(np.where(self._pid, lim, b) for lim, b in zip(limit, belief)))
+            return belief
+
+        def _tau_inv(self, context):
+            tau_inv = self._tau_inverse.Eval(context)
+            # Joints in the PID limit never multiply by their (infinite) τ⁻¹.
+            return np.where(self._pid, 0.0 * tau_inv, tau_inv) if self._any_pid else tau_inv
+
+        def _errors(self, context, belief) -> fe.PredictionErrors:
+            obs = self._observation.Eval(context)
+            o, o_prime = obs[: self._n], obs[self._n :]
+            mu_d = self._target.Eval(context)
+            errors = fe.prediction_errors(o, o_prime, belief, mu_d, self._tau_inv(context))
+            if self._any_pid:
+                limit = fe.pid_limit_errors(o, o_prime, mu_d)
+                errors = fe.PredictionErrors(*(np.where(self._pid, lim, e) for lim, e in zip(limit, errors)))
+            return errors
+
+        def _precisions(self, context) -> fe.Precisions:
+            p_sense = self._sensory_precision.Eval(context)
+            return fe.Precisions(
+                o=p_sense[: self._n],
+                o_prime=p_sense[self._n :],
+                mu=self.get_parameter(context, "sigma_mu_inv"),
+                mu_prime=self.get_parameter(context, "sigma_mu_prime_inv"),
+            )
+
+        # --- outputs ------------------------------------------------------
+        def _calc_belief(self, context, output):
+            output.SetFromVector(self._belief(context).stacked())
+
+        def _calc_errors(self, context, output):
+            output.SetFromVector(self._errors(context, self._belief(context)).stacked())
+
+        def _calc_free_energy(self, context, output):
+            errors = self._errors(context, self._belief(context))
+            output.SetFromVector([fe.free_energy(errors, self._precisions(context), log_det=self._log_det)])
+
+        def _calc_prior_precision(self, context, output):
+            output.SetFromVector(
+                np.concatenate(
+                    [self.get_parameter(context, "sigma_mu_inv"), self.get_parameter(context, "sigma_mu_prime_inv")]
+                )
+            )
+
+        # --- update -------------------------------------------------------
+        def _update(self, context, discrete_state):
+            belief = self._belief(context)
+            errors = self._errors(context, belief)
+            rate = fe.belief_rate(
+                errors,
+                self._precisions(context),
+                belief,
+                self._tau_inv(context),
+                self.get_parameter(context, "kappa_mu"),
+            )
+            h = self._args["time_step"]
+            new = fe.Belief(*(b + h * r for b, r in zip(belief, rate)))
+            if self._any_pid:
+                limit = fe.pid_limit_belief(self._target.Eval(context))
+                new = fe.Belief(*(np.where(self._pid, lim, b) for lim, b in zip(limit, new)))
+            discrete_state.get_mutable_vector(self._state).SetFromVector(new.stacked())
+
+    return Impl
+
+
+FreeEnergyEstimator = FreeEnergyEstimator_[None]

@@ -1,0 +1,155 @@
+"""Hyperparameter learning by free-energy descent: Σ_o⁻¹, Σ_o'⁻¹ and τ⁻¹."""
+
+import numpy as np
+from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.systems.scalar_conversion import TemplateSystem
+
+from drake_aic import free_energy as fe
+from drake_aic._systems import NamedParameters, clip
+
+LEARNABLE = ("tau", "sensory_precision")
+
+
+@TemplateSystem.define("HyperparameterLearner_")
+def HyperparameterLearner_(T):
+    class Impl(LeafSystem_[T], NamedParameters):
+        """Precision and temporal-parameter updates, paper eq. (12)–(13) (corrected).
+
+        .. pydrake_system::
+
+            name: learner
+            input_ports:
+            - observation
+            - belief
+            - target
+            - prior_precision
+            output_ports:
+            - sensory_precision
+            - tau_inverse
+
+        Ports (n joints): ``observation`` = [o; o'] (2n), ``belief`` =
+        [μ; μ'; μ''] (3n), ``target`` = μ_d (n), ``prior_precision`` =
+        [diag Σ_μ⁻¹; diag Σ_μ'⁻¹] (2n, from the estimator's parameters; only
+        the τ⁻¹ gradient uses it). ``sensory_precision`` = [diag Σ_o⁻¹;
+        diag Σ_o'⁻¹] (2n) and ``tau_inverse`` = diag τ⁻¹ (n) are the state.
+
+        Updates, forward Euler every ``time_step`` seconds, only for what
+        ``learn`` enables:
+
+        * ``sensory_precision``: P ← P − h κ_σ ½(ε² − 1/P) (½ε² without the
+          log-det terms), then projected onto [precision_min, precision_max].
+        * ``tau``: τ⁻¹ ← τ⁻¹ + h κ_τ (P_μ ε_μ (μ_d − μ) − P_μ' ε_μ' μ'), then
+          projected onto [tau_inv_min, ∞).
+
+        With nothing enabled the outputs hold the configured constants, so the
+        wiring never changes. An infinite τ⁻¹ (the PID limit) is passed
+        through unchanged and never learned. Numeric parameters:
+        ``kappa_sigma``, ``kappa_tau`` (1/s), ``precision_min``,
+        ``precision_max``, ``tau_inv_min``.
+
+        Args:
+            num_joints: n.
+            time_step: update period h (s).
+            sigma_o_inv, sigma_o_prime_inv, tau_inv: initial values (scalar
+                or n).
+            learn: any of ``"tau"``, ``"sensory_precision"``.
+            kappa_sigma, kappa_tau, precision_min, precision_max, tau_inv_min:
+                default parameter values (scalar or n).
+            log_det: the F being descended has the −ln|P| terms.
+        """
+
+        def _construct(
+            self,
+            num_joints=1,
+            time_step=1e-3,
+            sigma_o_inv=1.0,
+            sigma_o_prime_inv=1.0,
+            tau_inv=1.0,
+            learn=(),
+            kappa_sigma=0.0,
+            kappa_tau=0.0,
+            precision_min=0.01,
+            precision_max=np.inf,
+            tau_inv_min=0.5,
+            log_det=True,
+            converter=None,
+        ):
+            LeafSystem_[T].__init__(self, converter)
+            n = int(num_joints)
+            self._init_parameters(T)
+            unknown = set(learn) - set(LEARNABLE)
+            if unknown:
+                raise ValueError(f"learn: unknown entries {sorted(unknown)}; allowed: {list(LEARNABLE)}")
+            per_joint = lambda v: np.broadcast_to(v, n).astype(float)  # noqa: E731
+            self._args = dict(
+                num_joints=n,
+                time_step=float(time_step),
+                sigma_o_inv=per_joint(sigma_o_inv),
+                sigma_o_prime_inv=per_joint(sigma_o_prime_inv),
+                tau_inv=per_joint(tau_inv),
+                learn=tuple(learn),
+                kappa_sigma=per_joint(kappa_sigma),
+                kappa_tau=per_joint(kappa_tau),
+                precision_min=per_joint(precision_min),
+                precision_max=per_joint(precision_max),
+                tau_inv_min=per_joint(tau_inv_min),
+                log_det=bool(log_det),
+            )
+            a = self._args
+            self._n = n
+            self._learn_tau = "tau" in a["learn"]
+            self._learn_precision = "sensory_precision" in a["learn"]
+            self._pid = np.isinf(a["tau_inv"])
+
+            self._observation = self.DeclareVectorInputPort("observation", 2 * n)
+            self._belief = self.DeclareVectorInputPort("belief", 3 * n)
+            self._target = self.DeclareVectorInputPort("target", n)
+            self._prior_precision = self.DeclareVectorInputPort("prior_precision", 2 * n)
+
+            self._precision = self.DeclareDiscreteState(
+                BasicVector_[T](np.concatenate([a["sigma_o_inv"], a["sigma_o_prime_inv"]]))
+            )
+            self._tau = self.DeclareDiscreteState(BasicVector_[T](a["tau_inv"]))
+            for name in ("kappa_sigma", "kappa_tau", "precision_min", "precision_max", "tau_inv_min"):
+                self._declare_parameter(name, a[name])
+
+            self.DeclareStateOutputPort("sensory_precision", self._precision)
+            self.DeclareStateOutputPort("tau_inverse", self._tau)
+            if self._learn_tau or self._learn_precision:
+                self.DeclarePeriodicDiscreteUpdateEvent(a["time_step"], 0.0, self._update)
+
+        def _construct_copy(self, other, converter=None):
+            Impl._construct(self, **other._args, converter=converter)
+
+        def _update(self, context, discrete_state):
+            n, h = self._n, self._args["time_step"]
+            obs = self._observation.Eval(context)
+            belief = fe.Belief.from_vector(self._belief.Eval(context), n)
+            mu_d = self._target.Eval(context)
+            p_sense = context.get_discrete_state(self._precision).get_value()
+            tau_inv = context.get_discrete_state(self._tau).get_value()
+            p_prior = self._prior_precision.Eval(context)
+            precisions = fe.Precisions(o=p_sense[:n], o_prime=p_sense[n:], mu=p_prior[:n], mu_prime=p_prior[n:])
+            finite_tau = np.where(self._pid, 0.0 * tau_inv, tau_inv)
+            errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, finite_tau)
+            param = lambda name: self.get_parameter(context, name)  # noqa: E731
+
+            if self._learn_precision:
+                d_o, d_op = fe.sensory_precision_rate(errors, precisions, param("kappa_sigma"), log_det=self._log_det)
+                lo, hi = param("precision_min"), param("precision_max")
+                new_p = np.concatenate([clip(p_sense[:n] + h * d_o, lo, hi), clip(p_sense[n:] + h * d_op, lo, hi)])
+                discrete_state.get_mutable_vector(self._precision).SetFromVector(new_p)
+            if self._learn_tau:
+                d_tau = fe.tau_inv_rate(errors, precisions, belief, mu_d, param("kappa_tau"))
+                lo = param("tau_inv_min")
+                new_tau = clip(finite_tau + h * d_tau, lo, 0.0 * lo + np.inf)
+                discrete_state.get_mutable_vector(self._tau).SetFromVector(np.where(self._pid, tau_inv, new_tau))
+
+        @property
+        def _log_det(self):
+            return self._args["log_det"]
+
+    return Impl
+
+
+HyperparameterLearner = HyperparameterLearner_[None]

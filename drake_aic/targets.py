@@ -1,0 +1,38 @@
+"""Target μ_d(t) for each task: a constant for ``step``, the baseline's
+pick-and-place schedule (Pezzato et al. 2020) for ``pick_and_place``."""
+
+import numpy as np
+from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
+from pydrake.trajectories import PiecewisePolynomial
+
+# Pick-and-place goals of the baseline AIC (rad), REFERENCE.md §4.
+PANDA_GOALS = {
+    "center": np.array([0.0345, -0.1678, -0.0003, -1.7453, 0.0091, 1.5659, 0.8246]),
+    "right": np.array([0.1509, 0.2359, -0.4589, -2.4479, 0.0600, 2.6241, 0.4504]),
+    "release": np.array([0.7426, 0.3365, -0.3944, -2.4355, 0.2647, 2.7464, 0.9016]),
+}
+# (start time in s, goal): Center 0–6 s, Right 6–12, Center 12–18, Release 18–24, Center to 30.
+PICK_AND_PLACE = [(0.0, "center"), (6.0, "right"), (12.0, "center"), (18.0, "release"), (24.0, "center")]
+
+
+def target_schedule(scenario):
+    """(switch times, targets as an n×k array) of the scenario's task."""
+    if scenario.task == "pick_and_place":
+        times = np.array([t for t, _ in PICK_AND_PLACE])
+        values = np.stack([PANDA_GOALS[g] for _, g in PICK_AND_PLACE], axis=1)
+        return times, values
+    return np.array([0.0]), scenario.per_joint("target")[:, None]
+
+
+def add_target_source(builder, scenario):
+    """Adds the subsystem ``target`` (piecewise-constant μ_d(t)) and returns its output port."""
+    times, values = target_schedule(scenario)
+    if len(times) == 1:
+        source = ConstantVectorSource(values[:, 0])
+    else:
+        # A zero-order hold needs a final breakpoint; hold the last target past the end.
+        breaks = np.append(times, max(times[-1], scenario.duration) + 1.0)
+        knots = np.hstack([values, values[:, -1:]])
+        source = TrajectorySource(PiecewisePolynomial.ZeroOrderHold(breaks, knots))
+    builder.AddNamedSystem("target", source)
+    return source.get_output_port()
