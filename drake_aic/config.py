@@ -283,11 +283,14 @@ def scenario_from_dict(data: dict) -> Scenario:
     return validate(scenario)
 
 
-def load_scenario(name_or_path: str = "msd", overrides=None, **changes) -> Scenario:
-    """Loads a shipped scenario by name (``msd``, ``panda``) or a YAML file, applies
-    ``key=value`` overrides and keyword changes, and validates the result."""
+def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None, **changes) -> Scenario:
+    """Loads a shipped scenario by name (``msd``, ``panda``) or a YAML file, then merges
+    ``config_file`` (YAML, any subset of fields) over it, then ``key=value`` overrides,
+    then keyword changes, and validates the result."""
     path = scenario_path(name_or_path) if name_or_path in PLANTS else name_or_path
     data = yaml_load(filename=path) or {}
+    if config_file is not None:
+        data = _merge(data, yaml_load(filename=config_file) or {})
     data = _merge(data, parse_overrides(overrides))
     data = _merge(data, changes)
     return scenario_from_dict(data)

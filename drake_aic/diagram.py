@@ -208,8 +208,9 @@ def _initialize_pid_integral(aic: AicDiagram, context):
     pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
 
 
-def build_diagram(scenario: Scenario) -> AicDiagram:
-    """Builds the scenario's whole diagram, with loggers sampling every control step."""
+def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
+    """Builds the scenario's whole diagram, with loggers sampling every control step
+    (``loggers=False`` leaves them out, e.g. for a readable exported diagram)."""
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
@@ -241,11 +242,10 @@ def build_diagram(scenario: Scenario) -> AicDiagram:
         builder.Connect(zero.get_output_port(), plant_ports.actuation)
     signals.update(plant_ports.reports)
 
-    loggers = {}
-    for name, port in signals.items():
-        logger = LogVectorOutput(port, builder, publish_period=s.time_step)
-        logger.set_name(f"log_{name}")
-        loggers[name] = logger
+    sinks = {}
+    for name, port in signals.items() if loggers else ():
+        sinks[name] = LogVectorOutput(port, builder, publish_period=s.time_step)
+        sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"aic_{s.plant}")
-    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=loggers)
+    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks)

@@ -77,3 +77,17 @@ def simulate(scenario: Scenario) -> Run:
     simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
     data = collect(aic, context)
     return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
+
+
+def simulate_many(scenarios, max_workers: int | None = None) -> list[Run]:
+    """simulate() over many scenarios, in parallel worker processes ('spawn' start, one
+    Drake per process); results come back in the order given."""
+    scenarios = list(scenarios)
+    workers = max_workers or min(len(scenarios), os.cpu_count() or 1)
+    if workers <= 1 or len(scenarios) <= 1:
+        return [simulate(s) for s in scenarios]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(simulate, scenarios))

@@ -1,0 +1,1 @@
+"""Experiments of the paper, each a module with a reproduce() entry point."""

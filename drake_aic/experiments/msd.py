@@ -1,0 +1,299 @@
+"""The paper's mass-spring-damper experiments (§IV-C, §V): figures and docs/msd.md.
+
+``drake-aic reproduce msd --out docs/figures`` runs every experiment from the
+shipped scenario (drake_aic/scenarios/msd.yaml), chooses the learning rates by
+the sweep below, writes the PNGs into ``--out`` and the report ``docs/msd.md``
+beside that folder. Every number in the report comes from these runs.
+"""
+
+import argparse
+import os
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drake_aic.config import load_scenario  # noqa: E402
+from drake_aic.simulate import simulate_many  # noqa: E402
+
+ESTIMATION_TAU_INV = (0.1, 1.0, 8.0)  # paper Fig. 2
+CONTROL_TAU_INV = (0.5, 1.0, 2.0, 3.0, 5.0)  # paper Fig. 3 ("several values")
+SIGMA_MU_INV = (0.1, 0.5, 1.0)  # Σ_μ⁻¹ raised until it oscillates (Σ_μ'⁻¹ = 0.5 fixed), Fig. 4–5
+SWEEP_CASES = (0.5, 1.0)  # the oscillating Σ_μ⁻¹ cases the learning rates are chosen on
+SWEEP_RATES = (0.1, 1.0, 5.0, 20.0)  # candidate κ_σ and κ_τ (1/s)
+
+
+def _scenario(**changes):
+    return load_scenario("msd", **changes)
+
+
+def _fmt(x, digits=3):
+    return "∞" if x == float("inf") else f"{x:.{digits}f}"
+
+
+def _row(label, summary):
+    s = summary
+    return (
+        f"| {label} | {_fmt(s['mae'])} | {_fmt(s['overshoot'])} | {_fmt(s['settling_time'], 2)} "
+        f"| {_fmt(s['final_error'], 4)} | {s['clipped_steps']} |"
+    )
+
+
+_HEADER = "| case | MAE (m) | overshoot (fraction of step) | settling time, 2 % (s) | final error (m) | clipped steps |\n|---|---|---|---|---|---|"
+
+
+def _axes_labels(ax, ylabel="position (m)"):
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(ylabel)
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+
+
+def _target(ax, run):
+    ax.plot(run.data["t"], run.data["target"][0], "k--", lw=1.2, label="target $\\mu_d$")
+
+
+def plot_estimation(runs, path):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for tau, run in zip(ESTIMATION_TAU_INV, runs):
+        ax.plot(run.data["t"], run.data["belief"][0], label=f"belief $\\mu$, $\\tau^{{-1}}$ = {tau:g}")
+    ax.plot(runs[0].data["t"], runs[0].data["q"][0], "b--", lw=1.2, label="true position $x$")
+    _target(ax, runs[0])
+    ax.set_title("Estimation only (no action): higher $\\tau^{-1}$, more bias toward the target")
+    _axes_labels(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_control(runs, path):
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for tau, run in zip(CONTROL_TAU_INV, runs):
+        ax.plot(run.data["t"], run.data["q"][0], label=f"$x$, $\\tau^{{-1}}$ = {tau:g}")
+    _target(ax, runs[0])
+    ax.set_title("Control: higher $\\tau^{-1}$, more aggressive control and overshoot")
+    _axes_labels(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def plot_learning(fixed, learned, what, kappa, path):
+    """Three panels: x without learning, x with learning, the learned hyperparameters."""
+    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
+    for s_mu, run in zip(SIGMA_MU_INV, fixed):
+        axes[0].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
+    for s_mu, run in zip(SIGMA_MU_INV, learned):
+        axes[1].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
+    for ax in axes[:2]:
+        _target(ax, fixed[0])
+        _axes_labels(ax)
+    axes[0].set_title("no learning")
+    if what == "sensory_precision":
+        axes[1].set_title(f"learning $\\Sigma_o^{{-1}}, \\Sigma_{{o'}}^{{-1}}$ ($\\kappa_\\sigma$ = {kappa:g}/s)")
+        for s_mu, run in zip(SIGMA_MU_INV, learned):
+            line = axes[2].plot(run.data["t"], run.data["sensory_precision"][0], label=f"$\\Sigma_o^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
+            axes[2].plot(run.data["t"], run.data["sensory_precision"][1], ":", color=line[0].get_color(), label=f"$\\Sigma_{{o'}}^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
+        _axes_labels(axes[2], "learned precision")
+    else:
+        axes[1].set_title(f"learning $\\tau^{{-1}}$ ($\\kappa_\\tau$ = {kappa:g}/s)")
+        for s_mu, run in zip(SIGMA_MU_INV, learned):
+            axes[2].plot(run.data["t"], run.data["tau_inverse"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
+        _axes_labels(axes[2], "learned $\\tau^{-1}$")
+    axes[2].set_title("learned hyperparameters")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _choose_rate(sweep_runs):
+    """The candidate rate with the lowest mean MAE over SWEEP_CASES (ties: the smaller rate)."""
+    means = [np.mean([r.summary["mae"] for r in runs]) for runs in sweep_runs]
+    return SWEEP_RATES[int(np.argmin(means))], means
+
+
+def reproduce(out_dir: str, markdown_path: str) -> None:
+    os.makedirs(out_dir, exist_ok=True)
+    plan = {}
+    plan["estimation"] = [_scenario(tau_inv=t, close_loop=False) for t in ESTIMATION_TAU_INV]
+    plan["control"] = [_scenario(tau_inv=t) for t in CONTROL_TAU_INV]
+    plan["fixed"] = [_scenario(sigma_mu_inv=s) for s in SIGMA_MU_INV]
+    for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau")):
+        plan[f"sweep_{what}"] = [
+            _scenario(sigma_mu_inv=s, learn=[what], **{rate: k}) for k in SWEEP_RATES for s in SWEEP_CASES
+        ]
+    keys = list(plan)
+    flat = [s for k in keys for s in plan[k]]
+    runs_flat = simulate_many(flat)
+    runs, i = {}, 0
+    for k in keys:
+        runs[k] = runs_flat[i : i + len(plan[k])]
+        i += len(plan[k])
+
+    chosen = {}
+    sweeps = {}
+    for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau")):
+        flat_sweep = runs[f"sweep_{what}"]
+        per_rate = [flat_sweep[j * len(SWEEP_CASES) : (j + 1) * len(SWEEP_CASES)] for j in range(len(SWEEP_RATES))]
+        chosen[what], means = _choose_rate(per_rate)
+        sweeps[what] = (per_rate, means)
+    learned_plan = {
+        what: [_scenario(sigma_mu_inv=s, learn=[what], **{rate: chosen[what]}) for s in SIGMA_MU_INV]
+        for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau"))
+    }
+    learned_flat = simulate_many(learned_plan["sensory_precision"] + learned_plan["tau"])
+    learned = {"sensory_precision": learned_flat[: len(SIGMA_MU_INV)], "tau": learned_flat[len(SIGMA_MU_INV) :]}
+
+    figures = {
+        "estimation": "msd_estimation_tau.png",
+        "control": "msd_control_tau.png",
+        "sensory_precision": "msd_learning_sensory_precision.png",
+        "tau": "msd_learning_tau.png",
+    }
+    plot_estimation(runs["estimation"], os.path.join(out_dir, figures["estimation"]))
+    plot_control(runs["control"], os.path.join(out_dir, figures["control"]))
+    for what in ("sensory_precision", "tau"):
+        plot_learning(runs["fixed"], learned[what], what, chosen[what], os.path.join(out_dir, figures[what]))
+
+    rel = os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path)) or ".")
+    _write_markdown(markdown_path, rel, figures, runs, learned, chosen, sweeps)
+
+
+def _bias(run):
+    return float(np.mean(np.abs(run.data["belief"][0] - run.data["q"][0])))
+
+
+def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps):
+    base = runs["control"][0].scenario
+    lines = [
+        "# Mass-spring-damper: the paper's running example",
+        "",
+        "Written by `drake-aic reproduce msd --out docs/figures` from its own runs; do not edit by hand.",
+        "",
+        f"Plant ẍ = a − {base.msd.stiffness:g}·x − {base.msd.damping:g}·ẋ (m = {base.msd.mass:g} kg), "
+        f"x(0) = {base.initial_position[0]:g} m, ẋ(0) = {base.initial_velocity[0]:g} m/s, "
+        f"belief μ(0) = {base.initial_mu[0]:g}, μ'(0) = {base.initial_mu_prime[0]:g}, target {base.target[0]:g} m, "
+        f"h = {base.time_step * 1000:g} ms, {base.duration:g} s, κ_μ = {base.kappa_mu[0]:g}/s, κ_a = {base.kappa_a[0]:g}/s, "
+        f"Σ_μ⁻¹ = {base.sigma_mu_inv[0]:g}, Σ_μ'⁻¹ = {base.sigma_mu_prime_inv[0]:g}, Σ_o⁻¹ = {base.sigma_o_inv[0]:g}, "
+        f"Σ_o'⁻¹ = {base.sigma_o_prime_inv[0]:g}, |a| ≤ {base.action_limit[0]:g} N, sensor noise std {base.noise_std[0]:g} "
+        "(drake_aic/scenarios/msd.yaml). The μ' update includes the −κ_μ Σ_μ⁻¹ ε_μ term that the authors' "
+        "published script omits. Metrics are measured on the true position x.",
+        "",
+        "## Estimation only (Fig. 2 of the paper)",
+        "",
+        f"![estimation]({rel}/{figures['estimation']})",
+        "",
+        "| τ⁻¹ | mean \\|μ − x\\| (m) |",
+        "|---|---|",
+    ]
+    biases = [_bias(r) for r in runs["estimation"]]
+    for tau, b in zip(ESTIMATION_TAU_INV, biases):
+        lines.append(f"| {tau:g} | {b:.3f} |")
+    grows = all(a < b for a, b in zip(biases, biases[1:]))
+    lines += [
+        "",
+        "The bias toward the target " + ("grows with τ⁻¹, as in the paper." if grows else "does **not** grow monotonically with τ⁻¹ here, unlike the paper."),
+        "",
+        "## Control for several τ⁻¹ (Fig. 3)",
+        "",
+        f"![control]({rel}/{figures['control']})",
+        "",
+        _HEADER,
+    ]
+    for tau, r in zip(CONTROL_TAU_INV, runs["control"]):
+        lines.append(_row(f"τ⁻¹ = {tau:g}", r.summary))
+    over = [r.summary["overshoot"] for r in runs["control"]]
+    peak = int(np.argmax(over))
+    lines += [""]
+    if peak == len(over) - 1:
+        lines.append("Overshoot grows with τ⁻¹ over the whole range, as in the paper.")
+    else:
+        lines.append(
+            f"Overshoot grows with τ⁻¹ up to τ⁻¹ = {CONTROL_TAU_INV[peak]:g}, as in the paper; beyond it the action "
+            f"hits its ±{base.action_limit[0]:g} N limit (see the clipped steps), which caps the overshoot, and the "
+            "response keeps oscillating instead of settling. The paper's figure does not say whether its action "
+            "was clipped; the authors' script clips at the same ±50 N."
+        )
+    lines += [
+        "",
+        "In the τ⁻¹ → ∞ limit the controller is a PI controller with kp = κ_a Σ_o'⁻¹ = "
+        f"{base.kappa_a[0] * base.sigma_o_prime_inv[0]:g} and ki = κ_a Σ_o⁻¹ = {base.kappa_a[0] * base.sigma_o_inv[0]:g}. "
+        "On this nearly undamped plant that loop is unstable (the characteristic polynomial "
+        f"s³ + {base.msd.damping:g}s² + {base.msd.stiffness + base.kappa_a[0] * base.sigma_o_prime_inv[0]:g}s + "
+        f"{base.kappa_a[0] * base.sigma_o_inv[0]:g} fails Routh's test): the finite-τ belief dynamics are what "
+        "damp the AIC at these gains.",
+        "",
+    ]
+    names = {"sensory_precision": ("Σ_o⁻¹ and Σ_o'⁻¹", "κ_σ"), "tau": ("τ⁻¹", "κ_τ")}
+    for what in ("sensory_precision", "tau"):
+        label, kappa = names[what]
+        per_rate, means = sweeps[what]
+        fig_no = "Fig. 4" if what == "sensory_precision" else "Fig. 5"
+        lines += [
+            f"## Learning {label} ({fig_no})",
+            "",
+            f"Σ_μ'⁻¹ = {base.sigma_mu_prime_inv[0]:g} fixed and Σ_μ⁻¹ raised until the response oscillates.",
+            "",
+            f"![learning {what}]({rel}/{figures[what]})",
+            "",
+            f"The paper gives no learning rate. {kappa} was chosen by this sweep: each candidate on the "
+            f"oscillating cases Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in SWEEP_CASES)}}}, the lowest mean MAE wins.",
+            "",
+            f"| {kappa} (1/s) | " + " | ".join(f"MAE, Σ_μ⁻¹ = {c:g}" for c in SWEEP_CASES) + " | mean MAE |",
+            "|---|" + "---|" * (len(SWEEP_CASES) + 1),
+        ]
+        for k, runs_k, m in zip(SWEEP_RATES, per_rate, means):
+            mark = " (chosen)" if k == chosen[what] else ""
+            lines.append(f"| {k:g}{mark} | " + " | ".join(f"{r.summary['mae']:.3f}" for r in runs_k) + f" | {m:.3f} |")
+        lines += ["", f"With {kappa} = {chosen[what]:g}/s:", "", _HEADER]
+        better = 0
+        for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what]):
+            lines.append(_row(f"Σ_μ⁻¹ = {s_mu:g}, fixed", fixed.summary))
+            lines.append(_row(f"Σ_μ⁻¹ = {s_mu:g}, learning {label}", lrn.summary))
+            better += lrn.summary["mae"] < fixed.summary["mae"]
+        oscillating = [
+            s_mu for s_mu, fixed in zip(SIGMA_MU_INV, runs["fixed"]) if fixed.summary["settling_time"] == float("inf")
+        ]
+        settled = [
+            s_mu
+            for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what])
+            if fixed.summary["settling_time"] == float("inf") and lrn.summary["settling_time"] < float("inf")
+        ]
+        lines += [
+            "",
+            f"Learning {label} lowered the MAE in {better} of {len(SIGMA_MU_INV)} cases. Without learning the "
+            f"response does not settle for Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in oscillating)}}}; with learning "
+            + (
+                f"it settles for Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in settled)}}}."
+                if settled
+                else "it still does not settle in any of them."
+            ),
+            "",
+        ]
+        if what == "sensory_precision":
+            p_end = [float(r.data["sensory_precision"][0, -1]) for r in learned[what]]
+            lines += [
+                "The learned precisions do not converge to the sensor noise: with small prediction errors "
+                "Ṗ = κ_σ/(2P) − κ_σ ε²/2 keeps them growing (Σ_o⁻¹ at the end: "
+                + ", ".join(f"{p:.2f}" for p in p_end)
+                + f"; upper bound {base.precision_max[0]:g}), which raises the controller's gains κ_a Σ_o⁻¹ — "
+                "the paper's remark that the precisions lose their physical meaning.",
+                "",
+            ]
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+    with open(path, "w") as f:
+        f.write("\n".join(lines) + "\n")
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--out", default="docs/figures")
+    parser.add_argument("--markdown", default=None)
+    args = parser.parse_args(argv)
+    reproduce(args.out, args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md"))
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,23 @@
+"""The README's Python example runs as written and reads a sensible belief."""
+
+import pathlib
+import re
+
+README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
+
+
+def _python_blocks():
+    return re.findall(r"```python\n(.*?)```", README.read_text(), flags=re.S)
+
+
+def test_readme_snippet_runs_and_belief_reaches_target(capsys):
+    blocks = _python_blocks()
+    assert blocks, "README has no python example"
+    namespace: dict = {}
+    exec(compile(blocks[0], str(README), "exec"), namespace)
+    belief, t = namespace["belief"], namespace["t"]
+    assert belief.shape == (3, len(t))
+    assert abs(t[-1] - 5.0) < 1e-9
+    # τ⁻¹ = 2 settles in ~4.2 s (docs/msd.md): by 5 s the belief is at the 1 m target.
+    assert abs(belief[0, -1] - 1.0) < 0.02
+    assert "μ(5 s)" in capsys.readouterr().out
