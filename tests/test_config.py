@@ -1,0 +1,230 @@
+"""Scenario configuration: what is accepted, and what is refused with a clear message.
+
+A bad value must raise ValueError whose message names the field and states
+the allowed range (the contract in drake_aic/config.py's docstring).
+"""
+
+import math
+import re
+
+import pytest
+
+from drake_aic.config import Scenario, load_scenario, scenario_from_dict, validate
+
+
+def refused(overrides, plant_name="msd"):
+    with pytest.raises(ValueError) as info:
+        load_scenario(plant_name, overrides)
+    return str(info.value)
+
+
+# ----------------------------------------------------------------------
+# Refused, with the field and its allowed range in the message
+@pytest.mark.parametrize(
+    "overrides, field, allowed",
+    [
+        (["sigma_o_inv=-1"], "sigma_o_inv", "0 < precision < inf"),
+        (["sigma_o_prime_inv=0"], "sigma_o_prime_inv", "0 < precision < inf"),
+        (["sigma_mu_inv=-0.5"], "sigma_mu_inv", "0 < precision < inf"),
+        (["sigma_mu_prime_inv=[-2]"], "sigma_mu_prime_inv", "0 < precision < inf"),
+        (["precision_min=-1"], "precision_min", "0 < precision_min"),
+        (["precision_max=0.001"], "precision_max", "precision_min < precision_max"),
+        (["kappa_a=-1"], "kappa_a", "0 <= value < inf"),
+        (["kappa_mu=-0.1"], "kappa_mu", "0 <= value < inf"),
+        (["kappa_sigma=-2"], "kappa_sigma", "0 <= value < inf"),
+        (["kappa_tau=-3"], "kappa_tau", "0 <= value < inf"),
+        (["tau_inv=-1"], "tau_inv", "0 <= tau_inv <= .inf"),
+        (["tau_inv_min=0"], "tau_inv_min", "0 < tau_inv_min"),
+        (["action_limit=0"], "action_limit", "0 < action_limit"),
+        (["noise_std=-0.1"], "noise_std", "0 <= noise_std"),
+        (["time_step=0"], "time_step", "0 < time_step <= 0.1"),
+        (["msd.mass=0"], "msd.mass", "0 < mass < inf"),
+    ],
+)
+def test_out_of_range_value_names_field_and_range(overrides, field, allowed):
+    message = refused(overrides)
+    assert message.startswith(f"{field}:"), message
+    assert allowed in message, message
+    assert "allowed" in message
+
+
+def test_tau_below_min_refused_only_while_learning_tau():
+    message = refused(["learn=[tau]", "tau_inv=0.1"])  # tau_inv_min is 0.5 in msd.yaml
+    assert message.startswith("tau_inv:")
+    assert "tau_inv_min <= tau_inv" in message and "learn" in message
+    # A fixed τ⁻¹ below tau_inv_min is fine: the bound only constrains learning.
+    s = load_scenario("msd", ["tau_inv=0.1"])
+    assert s.per_joint("tau_inv").tolist() == [0.1]
+    assert s.learn == []
+    # At the bound, learning is allowed.
+    assert load_scenario("msd", ["learn=[tau]", "tau_inv=0.5"]).learn == ["tau"]
+
+
+def test_learned_precision_must_start_inside_its_bounds():
+    message = refused(["learn=[sensory_precision]", "sigma_o_inv=200"])
+    assert message.startswith("sigma_o_inv:")
+    assert "precision_min" in message and "precision_max" in message
+
+
+@pytest.mark.parametrize(
+    "overrides, plant_name, field, expected",
+    [
+        (["kappa_mu=[1, 2]"], "msd", "kappa_mu", "expected 1 value or 1"),
+        (["plant=panda", "kappa_mu=[1, 2]"], "msd", "kappa_mu", "expected 1 value or 7"),
+        (["plant=panda", "sigma_o_inv=[1, 1, 1, 1, 1, 1, 1, 1]"], "msd", "sigma_o_inv", "expected 1 value or 7"),
+        (["target=[]"], "msd", "target", "expected 1 value or 1"),
+    ],
+)
+def test_wrong_list_length(overrides, plant_name, field, expected):
+    message = refused(overrides, plant_name)
+    assert message.startswith(f"{field}:"), message
+    assert expected in message and "one per joint" in message
+
+
+@pytest.mark.parametrize("field", ["sigma_mu_inv", "tau_inv", "kappa_mu", "noise_std", "target"])
+def test_nan_refused_naming_the_field(field):
+    message = refused([f"{field}=.nan"])
+    assert message.startswith(f"{field}:"), message
+    assert "NaN" in message or "nan" in message
+
+
+@pytest.mark.parametrize(
+    "field, allowed",
+    [
+        ("sigma_mu_inv", "0 < precision < inf"),
+        ("kappa_mu", "0 <= value < inf"),
+        ("tau_inv", "0 <= tau_inv <= .inf"),
+    ],
+)
+def test_nan_message_gives_the_allowed_range(field, allowed):
+    """The config contract: the message names the field AND the allowed range.
+    (time_step=.nan does; per-joint list fields say only "NaN is not allowed".)"""
+    assert "0 < time_step <= 0.1" in refused(["time_step=.nan"])
+    message = refused([f"{field}=.nan"])
+    assert allowed in message, message
+
+
+def test_unknown_field_refused():
+    message = refused(["kappa_foo=1"])
+    assert "kappa_foo" in message
+    message = refused(["msd.spring=3"])
+    assert "spring" in message
+
+
+def test_unknown_learn_entry_refused():
+    message = refused(["learn=[tau, kappa_mu]"])
+    assert message.startswith("learn:")
+    assert "kappa_mu" in message
+    assert "tau" in message and "sensory_precision" in message  # the allowed entries
+
+
+def test_payload_on_msd_refused():
+    message = refused(["payload_mass=1.0"])
+    assert message.startswith("payload_mass:")
+    assert "panda" in message and "0" in message
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("close_loop=maybe", "close_loop"),
+        ("seed=1.5", "seed"),
+        ("duration=abc", "duration"),
+        ("kappa_mu=abc", "kappa_mu"),
+        ("learn=3", "learn"),
+    ],
+)
+def test_wrong_type_raises_value_error_naming_the_field(override, field):
+    """"unknown keys and wrong types are errors" (config.py): a ValueError naming the field."""
+    message = refused([override])
+    assert field in message, message
+
+
+# ----------------------------------------------------------------------
+# Accepted
+def test_scalar_and_per_joint_lists_accepted():
+    s = load_scenario("msd", ["kappa_mu=7.5", "kappa_a=[300]", "sigma_o_inv=[2.0]"])
+    assert s.per_joint("kappa_mu").tolist() == [7.5]
+    assert s.per_joint("kappa_a").tolist() == [300.0]
+    assert s.per_joint("sigma_o_inv").tolist() == [2.0]
+    # Seven joints: a scalar broadcasts, a 7-list is per joint.
+    gains = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
+    p = load_scenario("msd", ["plant=panda", f"kappa_mu={gains}", "kappa_a=200"])
+    assert p.num_joints == 7
+    assert p.per_joint("kappa_mu").tolist() == gains
+    assert p.per_joint("kappa_a").tolist() == [200.0] * 7
+    # Per-joint τ⁻¹ mixing the PID limit and finite joints.
+    p = load_scenario("msd", ["plant=panda", "tau_inv=[.inf, 1, 1, 1, 1, 1, 0]"])
+    assert p.pid_joints.tolist() == [True] + [False] * 6
+
+
+def test_keyword_changes_and_dict_loading():
+    s = load_scenario("msd", kappa_mu=[3.0], tau_inv=2.0)
+    assert s.per_joint("kappa_mu").tolist() == [3.0] and s.per_joint("tau_inv").tolist() == [2.0]
+    s = scenario_from_dict({"plant": "msd", "kappa_a": 100.0})
+    assert s.kappa_a == [100.0]
+    with pytest.raises(ValueError, match="kappa_a"):
+        scenario_from_dict({"kappa_a": -100.0})
+    with pytest.raises(ValueError, match="sigma_o_inv"):
+        load_scenario("msd").replace(sigma_o_inv=[-1.0])
+    with pytest.raises(ValueError, match="kappa_tau"):
+        validate(Scenario(kappa_tau=[-1.0]))
+
+
+@pytest.mark.parametrize("text", [".inf", "[.inf]", "inf"])
+def test_infinite_tau_inverse_accepted(text):
+    s = load_scenario("msd", [f"tau_inv={text}"])
+    assert s.per_joint("tau_inv").tolist() == [math.inf]
+    assert s.pid_joints.tolist() == [True]
+    assert s.resolved()["tau_inv"] == ["inf"]  # JSON-safe
+
+
+def test_tau_inverse_zero_accepted():
+    s = load_scenario("msd", ["tau_inv=0"])
+    assert s.per_joint("tau_inv").tolist() == [0.0]
+    assert s.pid_joints.tolist() == [False]
+
+
+def test_shipped_msd_scenario_has_the_papers_numbers():
+    """REFERENCE.md §3 (the authors' published script)."""
+    s = load_scenario("msd")
+    assert (s.msd.mass, s.msd.stiffness, s.msd.damping) == (1.0, 1.0, 0.1)
+    assert s.initial_position == [-0.5] and s.initial_velocity == [-1.0]
+    assert s.initial_mu == [0.0] and s.initial_mu_prime == [-1.5] and s.initial_mu_pp == [0.0]
+    assert s.target == [1.0] and s.duration == 15.0 and s.time_step == 1e-3
+    assert s.kappa_mu == [20.0] and s.kappa_a == [500.0] and s.action_limit == [50.0]
+    assert s.sigma_mu_inv == [0.1] and s.sigma_mu_prime_inv == [0.5]
+    assert s.sigma_o_inv == [1.4] and s.sigma_o_prime_inv == [0.6]
+    assert s.tau_inv == [1.0] and s.tau_inv_min == [0.5] and s.precision_min == [0.01]
+    assert s.noise_std == [1e-4]
+
+
+def test_yaml_file_loads(tmp_path):
+    path = tmp_path / "my_msd.yaml"
+    path.write_text(
+        "plant: msd\n"
+        "duration: 2.5\n"
+        "target: [0.25]\n"
+        "kappa_mu: 12.0\n"
+        "tau_inv: .inf\n"
+        "learn: [sensory_precision]\n"
+        "kappa_sigma: 3.0\n"
+        "msd: {mass: 2.0, stiffness: 4.0, damping: 0.5}\n"
+    )
+    s = load_scenario(str(path), ["kappa_a=250"])
+    assert s.duration == 2.5 and s.num_steps == 2500
+    assert s.per_joint("target").tolist() == [0.25]
+    assert s.per_joint("kappa_mu").tolist() == [12.0]
+    assert s.per_joint("kappa_a").tolist() == [250.0]
+    assert s.pid_joints.tolist() == [True]
+    assert s.learn == ["sensory_precision"] and s.kappa_sigma == [3.0]
+    assert (s.msd.mass, s.msd.stiffness, s.msd.damping) == (2.0, 4.0, 0.5)
+    # Fields the file leaves out take the dataclass defaults.
+    assert s.sigma_o_inv == Scenario().sigma_o_inv
+
+
+def test_bad_yaml_file_refused(tmp_path):
+    path = tmp_path / "bad.yaml"
+    path.write_text("plant: msd\nsigma_o_inv: -3\n")
+    with pytest.raises(ValueError, match=re.escape("sigma_o_inv: [-3.0] is out of range")):
+        load_scenario(str(path))
