@@ -33,7 +33,7 @@ class NamedParameters:
 
     def get_parameter(self, context, name: str) -> np.ndarray:
         """The per-joint value of parameter ``name`` in ``context`` (this block's own context)."""
-        return context.get_numeric_parameter(self._param_index[name]).get_value()
+        return context.get_numeric_parameter(self._param_index[name]).CopyToVector()
 
     def set_parameter(self, context, name: str, value) -> None:
         """Sets parameter ``name`` (a scalar means the same value on every joint)."""

@@ -134,6 +134,17 @@ _PER_JOINT = [
 ]
 
 
+_ALLOWED = {
+    **{k: "0 <= value < inf (1/s)" for k in ("kappa_mu", "kappa_a", "kappa_sigma", "kappa_tau")},
+    **{k: "0 < precision < inf" for k in ("sigma_mu_inv", "sigma_mu_prime_inv", "sigma_o_inv", "sigma_o_prime_inv")},
+    "precision_min": "0 < precision_min < inf",
+    "precision_max": "precision_min < precision_max (inf allowed)",
+    "tau_inv": "0 <= tau_inv <= .inf (0: filter limit, .inf: PID limit)",
+    "tau_inv_min": "0 < tau_inv_min < inf",
+    "action_limit": "0 < action_limit <= .inf",
+    "noise_std": "0 <= noise_std < inf",
+    **{k: "0 <= gain < inf" for k in ("kp", "ki", "kd")},
+}
 _MAY_BE_EMPTY = ("initial_mu", "initial_mu_prime", "kp", "ki", "kd")
 
 
@@ -181,7 +192,7 @@ def validate(s: Scenario) -> Scenario:
         if size not in (1, n):
             raise ValueError(f"{name}: expected 1 value or {n} (one per joint), got {size}")
         if np.any(np.isnan(np.asarray(value, dtype=float))):
-            raise ValueError(f"{name}: NaN is not allowed")
+            raise ValueError(f"{name}: NaN is not allowed; allowed: {_ALLOWED.get(name, 'finite numbers')}")
 
     state_like = ["target", "initial_position", "initial_velocity", "initial_mu_pp", "initial_action"]
     state_like += [k for k in ("initial_mu", "initial_mu_prime") if getattr(s, k)]
@@ -278,9 +289,27 @@ def scenario_from_dict(data: dict) -> Scenario:
         data["learn"] = [data["learn"]]
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(data) if data else "{}")
-    except RuntimeError as e:
-        raise ValueError(f"scenario: {e}") from None
+    except (RuntimeError, ValueError, TypeError) as e:
+        raise ValueError(_typed_load_error(data, e)) from None
     return validate(scenario)
+
+
+def _typed_load_error(data: dict, error: Exception) -> str:
+    """Names the field that Drake's typed loader refused (its own message may not)."""
+    for key, value in data.items():
+        try:
+            yaml_load_typed(schema=Scenario, data=yaml_dump({key: value}))
+        except (RuntimeError, ValueError, TypeError) as e:
+            f = next((f for f in dataclasses.fields(Scenario) if f.name == key), None)
+            names = {"typing.List[float]": "a number or a list of numbers", "typing.List[str]": "a list of names",
+                     "<class 'float'>": "a number", "<class 'int'>": "an integer", "<class 'bool'>": "true or false",
+                     "<class 'str'>": "a name"}
+            if f is None:
+                expected = f"one of the fields {[f.name for f in dataclasses.fields(Scenario)]}"
+            else:
+                expected = names.get(str(f.type), f"a {getattr(f.type, '__name__', f.type)} mapping")
+            return f"{key}: {value!r} is not valid ({e}); allowed: {expected}"
+    return f"scenario: {error}"
 
 
 def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None, **changes) -> Scenario:

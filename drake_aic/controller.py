@@ -27,8 +27,10 @@ def ActiveInferenceController_(T):
 
         Ports (n joints): ``observation`` = [o; o'] (2n), ``belief`` =
         [μ; μ'; μ''] (3n), ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹]
-        (2n). ``actuation`` = a (n), the state, so the block has no direct
-        feedthrough. ``equivalent_pid_gains`` = [κ_a Σ_o'⁻¹; κ_a Σ_o⁻¹] (2n): the
+        (2n). ``actuation`` (n) is the action after this step's update, sent at
+        once: both published codes run "read o_k, update, send a_{k+1}" in
+        their 1 kHz loop, so the torque applied over [t_k, t_k+1) already uses
+        o_k. The state a holds the action before the update. ``equivalent_pid_gains`` = [κ_a Σ_o'⁻¹; κ_a Σ_o⁻¹] (2n): the
         P and I gains of the PI controller this law becomes when τ⁻¹ → ∞
         (paper §IV-E). ``clipped_steps`` (n): per joint, how many updates
         so far hit ``action_limit``; clipping is never silent.
@@ -80,7 +82,18 @@ def ActiveInferenceController_(T):
             self._declare_parameter("kappa_a", a["kappa_a"])
             self._declare_parameter("action_limit", a["action_limit"])
 
-            self.DeclareStateOutputPort("actuation", self._action)
+            self.DeclareVectorOutputPort(
+                "actuation",
+                n,
+                self._calc_actuation,
+                prerequisites_of_calc={
+                    self._observation.ticket(),
+                    self._belief.ticket(),
+                    self._sensory_precision.ticket(),
+                    self.discrete_state_ticket(self._action),
+                    self.all_parameters_ticket(),
+                },
+            )
             self.DeclareVectorOutputPort(
                 "equivalent_pid_gains",
                 2 * n,
@@ -98,7 +111,8 @@ def ActiveInferenceController_(T):
             kp, ki = fe.equivalent_pid_gains(self.get_parameter(context, "kappa_a"), p[: self._n], p[self._n :])
             output.SetFromVector(np.concatenate([kp, ki]))
 
-        def _update(self, context, discrete_state):
+        def _step(self, context):
+            """(a after this step's Euler update and clip, 1 where the clip acted)."""
             n = self._n
             obs = self._observation.Eval(context)
             belief_vec = self._belief.Eval(context)
@@ -120,14 +134,20 @@ def ActiveInferenceController_(T):
             belief = fe.Belief.from_vector(belief_vec, n)
             errors = fe.sensory_prediction_errors(obs[:n], obs[n:], belief)
             precisions = fe.Precisions(o=p[:n], o_prime=p[n:], mu=None, mu_prime=None)
-            a = context.get_discrete_state(self._action).get_value()
+            a = context.get_discrete_state(self._action).CopyToVector()
             a_new = a + self._args["time_step"] * fe.action_rate(
                 errors, precisions, self.get_parameter(context, "kappa_a")
             )
             limit = self.get_parameter(context, "action_limit")
-            clipped = exceeds(a_new, -limit, limit)
-            discrete_state.get_mutable_vector(self._action).SetFromVector(clip(a_new, -limit, limit))
-            counts = context.get_discrete_state(self._clips).get_value()
+            return clip(a_new, -limit, limit), exceeds(a_new, -limit, limit)
+
+        def _calc_actuation(self, context, output):
+            output.SetFromVector(self._step(context)[0])
+
+        def _update(self, context, discrete_state):
+            a_next, clipped = self._step(context)
+            discrete_state.get_mutable_vector(self._action).SetFromVector(a_next)
+            counts = context.get_discrete_state(self._clips).CopyToVector()
             discrete_state.get_mutable_vector(self._clips).SetFromVector(counts + clipped)
 
     return Impl

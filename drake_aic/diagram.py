@@ -32,6 +32,7 @@ from pydrake.systems.primitives import (
 )
 from pydrake.common import RandomDistribution
 
+from drake_aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.controller import ActiveInferenceController
 from drake_aic.estimator import FreeEnergyEstimator
@@ -195,15 +196,22 @@ def add_drake_pid(builder, scenario: Scenario, observation, target):
 
 
 def _initialize_pid_integral(aic: AicDiagram, context):
-    """Starts the PID's integral so its first output equals the scenario's initial action,
-    as the AIC's integrated action does (a(0) = initial_action)."""
+    """Starts the PID's integral so that its first command equals the AIC's first command,
+    a(0) + h·ȧ(0) with the belief at the target (the τ⁻¹ → ∞ limit), for a like-for-like
+    comparison. Afterwards the two differ by O(h): the AIC's Euler sum includes the current
+    sample, the PID's integral does not."""
     s = aic.scenario
     kp, ki, _ = drake_pid_gains(s)
     if not np.any(ki > 0):
         return
-    e0 = aic.system("target").get_output_port().Eval(aic.system("target").GetMyContextFromRoot(context))
-    e0 = e0 - s.per_joint("initial_position")
-    integral = np.where(ki > 0, (s.per_joint("initial_action") - kp * e0) / np.where(ki > 0, ki, 1.0), 0.0)
+    target = aic.system("target")
+    mu_d = target.get_output_port().Eval(target.GetMyContextFromRoot(context))
+    q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
+    errors = fe.pid_limit_errors(q0, v0, mu_d)
+    precisions = fe.Precisions(o=ki, o_prime=kp, mu=None, mu_prime=None)  # κ_a Σ⁻¹ with κ_a = 1
+    first_command = s.per_joint("initial_action") + s.time_step * fe.action_rate(errors, precisions, 1.0)
+    e0 = mu_d - q0
+    integral = np.where(ki > 0, (first_command - kp * e0) / np.where(ki > 0, ki, 1.0), 0.0)
     pid_context = aic.system("controller").GetMyMutableContextFromRoot(context)
     pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
 

@@ -123,7 +123,7 @@ def FreeEnergyEstimator_(T):
 
         # --- evaluation helpers -------------------------------------------
         def _belief(self, context) -> fe.Belief:
-            x = context.get_discrete_state(self._state).get_value()
+            x = context.get_discrete_state(self._state).CopyToVector()
             belief = fe.Belief.from_vector(x, self._n)
             if self._any_pid:
                 limit = fe.pid_limit_belief(self._target.Eval(context))
@@ -133,7 +133,9 @@ def FreeEnergyEstimator_(T):
         def _tau_inv(self, context):
             tau_inv = self._tau_inverse.Eval(context)
             # Joints in the PID limit never multiply by their (infinite) τ⁻¹.
-            return np.where(self._pid, 0.0 * tau_inv, tau_inv) if self._any_pid else tau_inv
+            if not self._any_pid:
+                return tau_inv
+            return np.where(self._pid, 0.0 * self._target.Eval(context), tau_inv)
 
         def _errors(self, context, belief) -> fe.PredictionErrors:
             obs = self._observation.Eval(context)

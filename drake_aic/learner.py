@@ -126,11 +126,11 @@ def HyperparameterLearner_(T):
             obs = self._observation.Eval(context)
             belief = fe.Belief.from_vector(self._belief.Eval(context), n)
             mu_d = self._target.Eval(context)
-            p_sense = context.get_discrete_state(self._precision).get_value()
-            tau_inv = context.get_discrete_state(self._tau).get_value()
+            p_sense = context.get_discrete_state(self._precision).CopyToVector()
+            tau_inv = context.get_discrete_state(self._tau).CopyToVector()
             p_prior = self._prior_precision.Eval(context)
             precisions = fe.Precisions(o=p_sense[:n], o_prime=p_sense[n:], mu=p_prior[:n], mu_prime=p_prior[n:])
-            finite_tau = np.where(self._pid, 0.0 * tau_inv, tau_inv)
+            finite_tau = np.where(self._pid, 0.0 * mu_d, tau_inv)
             errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, finite_tau)
             param = lambda name: self.get_parameter(context, name)  # noqa: E731
 

@@ -3,7 +3,8 @@
 Column k of every logged signal is its value at t_k = k·h: for a block's
 input, the value the block saw at step k; for a block's state, the value
 before the step-k update (loggers publish at t_k, before the discrete updates
-scheduled at t_k are applied).
+scheduled at t_k are applied). ``actuation`` column k is the command sent at
+step k (the controller's action after its step-k update).
 """
 
 import json

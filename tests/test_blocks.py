@@ -245,9 +245,11 @@ def test_controller_one_step_matches_closed_form():
     ctl = make_controller()
     ctx = ctl.CreateDefaultContext()
     fix_controller_inputs(ctl, ctx)
-    np.testing.assert_array_equal(ctl.GetOutputPort("actuation").Eval(ctx), A0)
-    update = ctl.EvalUniquePeriodicDiscreteUpdate(ctx)
     expected = [controller_request(j) for j in range(N)]
+    # The state holds a before the step; the command sent at this step is the updated a.
+    np.testing.assert_array_equal(ctx.get_discrete_state(0).CopyToVector(), A0)
+    np.testing.assert_allclose(ctl.GetOutputPort("actuation").Eval(ctx), expected, rtol=1e-14)
+    update = ctl.EvalUniquePeriodicDiscreteUpdate(ctx)
     np.testing.assert_allclose(update.get_vector(0).CopyToVector(), expected, rtol=1e-14)
     assert abs(expected[0] - A0[0]) > 0.1  # the step is not a no-op
     np.testing.assert_array_equal(update.get_vector(1).CopyToVector(), [0.0, 0.0])

@@ -137,13 +137,15 @@ PID_CASES = {
 }
 PID_COMMON = ("tau_inv=.inf", "action_limit=.inf", "noise_std=0")
 
-# Measured max |q_aic − q_pid|: 6.0e-15 m (a: 2 s, q swings over 3.5 m) and 4.6e-15 m
-# (b: 3 s; 1.0e-14 m over 15 s); max |a_aic − a_pid| 1.9e-12 N of 597 N (a), 1.4e-12 N of
-# 18 N (b). They agree to rounding, not only to O(h): the observation comes
-# from a discrete plant, so it is constant between steps and the PidController's
-# continuous integral of it is exactly the forward-Euler sum; and the AIC's integrated
-# P term −κ_a Σ_o'⁻¹ Σ h o' telescopes to −kp (q_k − q_0) because the discrete plant
-# advances q_{k+1} = q_k + h v_{k+1}. The integral's initial value makes both start at a(0).
+# Measured max |q_aic − q_pid|: 1.0e-14 m (a: 2 s, q swings over 3.5 m) and 4.3e-15 m
+# (b: 3 s; 1.6e-14 m over 15 s); max |a_aic − a_pid| 2.2e-12 N of 597 N (a), 9.5e-13 N of
+# 18 N (b). They agree to rounding, not only to O(h): the observation comes from a
+# discrete plant, so it is constant between steps and, after the update at t_{k-1}, already
+# holds x_k; the PidController's continuous integral over [t_{k-1}, t_k] is then exactly
+# h·e_k, the sample the AIC's forward-Euler step adds at t_k. The AIC's integrated P term
+# −κ_a Σ_o'⁻¹ Σ h o' telescopes to −kp (q_k − q_0) because the discrete plant advances
+# q_{k+1} = q_k + h v_{k+1}. The integral's initial value makes both send the same first
+# command a(0) + h·ȧ(0).
 PID_TOLERANCE = 1e-10  # m
 
 

@@ -57,9 +57,10 @@ def _target(ax, run):
 
 def plot_estimation(runs, path):
     fig, ax = plt.subplots(figsize=(7, 4))
-    for tau, run in zip(ESTIMATION_TAU_INV, runs):
-        ax.plot(run.data["t"], run.data["belief"][0], label=f"belief $\\mu$, $\\tau^{{-1}}$ = {tau:g}")
-    ax.plot(runs[0].data["t"], runs[0].data["q"][0], "b--", lw=1.2, label="true position $x$")
+    # The paper's colours: τ⁻¹ = 0.1 red, 8 green, the true position blue dashed.
+    for tau, run, color in zip(ESTIMATION_TAU_INV, runs, ("tab:red", "tab:orange", "tab:green")):
+        ax.plot(run.data["t"], run.data["belief"][0], color=color, label=f"belief $\\mu$, $\\tau^{{-1}}$ = {tau:g}")
+    ax.plot(runs[0].data["t"], runs[0].data["q"][0], "--", color="tab:blue", lw=1.5, label="true position $x$")
     _target(ax, runs[0])
     ax.set_title("Estimation only (no action): higher $\\tau^{-1}$, more bias toward the target")
     _axes_labels(ax)
@@ -272,6 +273,17 @@ def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps):
             ),
             "",
         ]
+        if what == "tau":
+            for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what]):
+                if fixed.summary["settling_time"] == float("inf") and lrn.summary["settling_time"] == float("inf"):
+                    tau = lrn.data["tau_inverse"][0]
+                    lines += [
+                        f"The paper finds that learning τ⁻¹ alone is enough to remove the oscillations. Here, for "
+                        f"Σ_μ⁻¹ = {s_mu:g}, it is not: τ⁻¹ falls from {tau[0]:g} to {tau[-1]:.2f} (bound "
+                        f"{base.tau_inv_min[0]:g}) but the loop keeps oscillating against the action limit "
+                        f"({lrn.summary['clipped_steps']} clipped steps).",
+                        "",
+                    ]
         if what == "sensory_precision":
             p_end = [float(r.data["sensory_precision"][0, -1]) for r in learned[what]]
             lines += [

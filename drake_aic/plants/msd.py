@@ -16,7 +16,7 @@ from drake_aic.plants import PlantPorts
 
 def add_mass_spring_damper(builder, *, mass=1.0, stiffness=1.0, damping=0.1, time_step=1e-3) -> PlantPorts:
     """Adds the plant (subsystem ``plant``) and returns its ports."""
-    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=time_step), builder)
+    plant, _ = AddMultibodyPlant(MultibodyPlantConfig(time_step=time_step, use_sampled_output_ports=False), builder)
     plant.set_name("plant")
     body = plant.AddRigidBody("mass", SpatialInertia.SolidSphereWithMass(mass, 0.05))
     joint = plant.AddJoint(

@@ -320,7 +320,8 @@ def make_panda_plant(
     """
     h = _check_time_step(time_step)
     m = _check_payload(payload_mass)
-    config = MultibodyPlantConfig(time_step=h)
+    # Live (unsampled) output ports: every block and the plant read the same pre-step state at t_k.
+    config = MultibodyPlantConfig(time_step=h, use_sampled_output_ports=False)
     if builder is not None:
         plant, _ = AddMultibodyPlant(config, builder)
     else:
