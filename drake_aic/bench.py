@@ -1,7 +1,7 @@
 """``drake-aic bench``: speed and memory of the two main runs against stated goals.
 
 Goals (on the 2-core reference machine): the mass-spring-damper runs at least
-3× faster than real time, the Panda pick-and-place (with learning) at least
+3× faster than real time, the Panda pick-and-place of the demo (with learning) at least
 2× faster than real time, and a whole Panda run with every port logged at
 1 kHz stays under 1 GiB of peak resident memory. The numbers are measured
 here, never typed in; ``--check`` turns a missed goal into exit code 1.
@@ -37,7 +37,9 @@ def _time_run(scenario):
 
 def measure() -> dict:
     msd = _time_run(load_scenario("msd"))
-    panda = _time_run(load_scenario("panda", ["learn=[tau, sensory_precision]", "kappa_tau=1", "kappa_sigma=1"]))
+    from drake_aic.experiments.panda import demo_scenario
+
+    panda = _time_run(demo_scenario())
     peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
     results = {"msd": msd, "panda_pick_and_place": panda, "peak_rss_mib": round(peak_mib, 1), "goals": GOALS}
     results["met"] = {

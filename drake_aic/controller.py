@@ -1,7 +1,8 @@
 """Control by free-energy descent: the torque a."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
@@ -82,10 +83,10 @@ def ActiveInferenceController_(T):
             self._declare_parameter("kappa_a", a["kappa_a"])
             self._declare_parameter("action_limit", a["action_limit"])
 
-            self.DeclareVectorOutputPort(
-                "actuation",
-                n,
-                self._calc_actuation,
+            # One Euler step per context, shared by the actuation output and the update.
+            self._step_cache = self.DeclareCacheEntry(
+                "action after this step's update, clip flags",
+                ValueProducer(allocate=lambda: AbstractValue.Make(None), calc=self._calc_step),
                 prerequisites_of_calc={
                     self._observation.ticket(),
                     self._belief.ticket(),
@@ -93,6 +94,12 @@ def ActiveInferenceController_(T):
                     self.discrete_state_ticket(self._action),
                     self.all_parameters_ticket(),
                 },
+            )
+            self.DeclareVectorOutputPort(
+                "actuation",
+                n,
+                self._calc_actuation,
+                prerequisites_of_calc={self._step_cache.ticket()},
             )
             self.DeclareVectorOutputPort(
                 "equivalent_pid_gains",
@@ -110,6 +117,9 @@ def ActiveInferenceController_(T):
             p = self._sensory_precision.Eval(context)
             kp, ki = fe.equivalent_pid_gains(self.get_parameter(context, "kappa_a"), p[: self._n], p[self._n :])
             output.SetFromVector(np.concatenate([kp, ki]))
+
+        def _calc_step(self, context, value):
+            value.set_value(self._step(context))
 
         def _step(self, context):
             """(a after this step's Euler update and clip, 1 where the clip acted)."""
@@ -142,10 +152,10 @@ def ActiveInferenceController_(T):
             return clip(a_new, -limit, limit), exceeds(a_new, -limit, limit)
 
         def _calc_actuation(self, context, output):
-            output.SetFromVector(self._step(context)[0])
+            output.SetFromVector(self._step_cache.Eval(context)[0])
 
         def _update(self, context, discrete_state):
-            a_next, clipped = self._step(context)
+            a_next, clipped = self._step_cache.Eval(context)
             discrete_state.get_mutable_vector(self._action).SetFromVector(a_next)
             counts = context.get_discrete_state(self._clips).CopyToVector()
             discrete_state.get_mutable_vector(self._clips).SetFromVector(counts + clipped)

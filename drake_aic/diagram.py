@@ -29,6 +29,7 @@ from pydrake.systems.primitives import (
     MatrixGain,
     PassThrough,
     RandomSource,
+    ZeroOrderHold,
 )
 from pydrake.common import RandomDistribution
 
@@ -75,7 +76,12 @@ class AicDiagram:
 
 
 def add_sensor(builder, state_port, scenario: Scenario):
-    """Adds ``sensor``: o = q + w, o' = v + w', w ~ N(0, noise_std²), sampled each step."""
+    """Adds ``sensor``: o = q + w, o' = v + w', w ~ N(0, noise_std²), a new sample each step.
+
+    Drake's RandomSource draws its sample in an unrestricted update, which runs before the
+    discrete updates at the same instant; a ZeroOrderHold after it makes the noise change
+    only in the discrete phase, so the blocks at step k see exactly the logged observation
+    (the first sample, before any draw, is zero)."""
     n = scenario.num_joints
     std = scenario.per_joint("noise_std")
     inner = DiagramBuilder()
@@ -83,9 +89,11 @@ def add_sensor(builder, state_port, scenario: Scenario):
         noise = inner.AddNamedSystem(
             "noise", RandomSource(RandomDistribution.kGaussian, 2 * n, sampling_interval_sec=scenario.time_step)
         )
+        hold = inner.AddNamedSystem("noise_hold", ZeroOrderHold(scenario.time_step, 2 * n))
         scale = inner.AddNamedSystem("noise_std", Gain(np.concatenate([std, std])))
         add = inner.AddNamedSystem("add_noise", Adder(2, 2 * n))
-        inner.Connect(noise.get_output_port(), scale.get_input_port())
+        inner.Connect(noise.get_output_port(), hold.get_input_port())
+        inner.Connect(hold.get_output_port(), scale.get_input_port())
         inner.Connect(scale.get_output_port(), add.get_input_port(1))
         inner.ExportInput(add.get_input_port(0), "state")
         inner.ExportOutput(add.get_output_port(), "observation")

@@ -1,7 +1,8 @@
 """State estimation by free-energy descent: the belief μ̃ = (μ, μ', μ'')."""
 
 import numpy as np
-from pydrake.systems.framework import BasicVector_, LeafSystem_
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
@@ -101,6 +102,16 @@ def FreeEnergyEstimator_(T):
                 belief_deps.add(self._target.ticket())
             self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=belief_deps)
             error_deps = belief_deps | {self._observation.ticket(), self._target.ticket(), self._tau_inverse.ticket()}
+            # The errors are computed once per step and shared by two outputs and the update.
+            self._errors_cache = self.DeclareCacheEntry(
+                "prediction errors",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(None),
+                    calc=lambda context, value: value.set_value(self._errors(context, self._belief(context))),
+                ),
+                prerequisites_of_calc=error_deps,
+            )
+            error_deps = {self._errors_cache.ticket()}
             self.DeclareVectorOutputPort(
                 "prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=error_deps
             )
@@ -161,10 +172,10 @@ def FreeEnergyEstimator_(T):
             output.SetFromVector(self._belief(context).stacked())
 
         def _calc_errors(self, context, output):
-            output.SetFromVector(self._errors(context, self._belief(context)).stacked())
+            output.SetFromVector(self._errors_cache.Eval(context).stacked())
 
         def _calc_free_energy(self, context, output):
-            errors = self._errors(context, self._belief(context))
+            errors = self._errors_cache.Eval(context)
             output.SetFromVector([fe.free_energy(errors, self._precisions(context), log_det=self._log_det)])
 
         def _calc_prior_precision(self, context, output):
@@ -177,7 +188,7 @@ def FreeEnergyEstimator_(T):
         # --- update -------------------------------------------------------
         def _update(self, context, discrete_state):
             belief = self._belief(context)
-            errors = self._errors(context, belief)
+            errors = self._errors_cache.Eval(context)
             rate = fe.belief_rate(
                 errors,
                 self._precisions(context),

@@ -23,6 +23,12 @@ CONTROL_TAU_INV = (0.5, 1.0, 2.0, 3.0, 5.0)  # paper Fig. 3 ("several values")
 SIGMA_MU_INV = (0.1, 0.5, 1.0)  # Σ_μ⁻¹ raised until it oscillates (Σ_μ'⁻¹ = 0.5 fixed), Fig. 4–5
 SWEEP_CASES = (0.5, 1.0)  # the oscillating Σ_μ⁻¹ cases the learning rates are chosen on
 SWEEP_RATES = (0.1, 1.0, 5.0, 20.0)  # candidate κ_σ and κ_τ (1/s)
+# The τ⁻¹ → ∞ limit against Drake's PidController. The default gains make the PI loop
+# unstable on this plant (see docs/msd.md), so this experiment lowers Σ_o⁻¹ (ki = 10) and
+# κ_μ (so the explicit belief update stays stable: h κ_μ β² (Σ_μ⁻¹ + Σ_μ'⁻¹) < 1 at β = 100),
+# and turns off noise and clipping to compare like with like.
+PID_LIMIT_TAU_INV = (3.0, 10.0, 30.0, 100.0)
+PID_LIMIT_SETTINGS = dict(sigma_o_inv=0.02, kappa_mu=0.1, noise_std=0.0, action_limit=float("inf"))
 
 
 def _scenario(**changes):
@@ -81,6 +87,21 @@ def plot_control(runs, path):
     plt.close(fig)
 
 
+def plot_pid_limit(runs, path):
+    """x(t) for growing τ⁻¹, the PID mode, and Drake's PidController with the equivalent gains."""
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for tau, run in zip(PID_LIMIT_TAU_INV, runs):
+        ax.plot(run.data["t"], run.data["q"][0], label=f"AIC, $\\tau^{{-1}}$ = {tau:g}")
+    ax.plot(runs[-2].data["t"], runs[-2].data["q"][0], color="k", lw=2.5, alpha=0.4, label="AIC, $\\tau^{-1}$ = ∞ (PID mode)")
+    ax.plot(runs[-1].data["t"], runs[-1].data["q"][0], "m:", lw=1.5, label="Drake PidController (kp = κ_a Σ_o'⁻¹, ki = κ_a Σ_o⁻¹)")
+    _target(ax, runs[0])
+    ax.set_title("The τ⁻¹ → ∞ limit is Drake's PI controller")
+    _axes_labels(ax)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def plot_learning(fixed, learned, what, kappa, path):
     """Three panels: x without learning, x with learning, the learned hyperparameters."""
     fig, axes = plt.subplots(1, 3, figsize=(14, 4))
@@ -121,6 +142,10 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
     plan["estimation"] = [_scenario(tau_inv=t, close_loop=False) for t in ESTIMATION_TAU_INV]
     plan["control"] = [_scenario(tau_inv=t) for t in CONTROL_TAU_INV]
     plan["fixed"] = [_scenario(sigma_mu_inv=s) for s in SIGMA_MU_INV]
+    plan["pid_limit"] = [_scenario(tau_inv=t, **PID_LIMIT_SETTINGS) for t in PID_LIMIT_TAU_INV] + [
+        _scenario(tau_inv=float("inf"), **PID_LIMIT_SETTINGS),
+        _scenario(tau_inv=float("inf"), controller="pid", **PID_LIMIT_SETTINGS),
+    ]
     for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau")):
         plan[f"sweep_{what}"] = [
             _scenario(sigma_mu_inv=s, learn=[what], **{rate: k}) for k in SWEEP_RATES for s in SWEEP_CASES
@@ -152,7 +177,9 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         "control": "msd_control_tau.png",
         "sensory_precision": "msd_learning_sensory_precision.png",
         "tau": "msd_learning_tau.png",
+        "pid_limit": "msd_pid_limit.png",
     }
+    plot_pid_limit(runs["pid_limit"], os.path.join(out_dir, figures["pid_limit"]))
     plot_estimation(runs["estimation"], os.path.join(out_dir, figures["estimation"]))
     plot_control(runs["control"], os.path.join(out_dir, figures["control"]))
     for what in ("sensory_precision", "tau"):
@@ -225,6 +252,33 @@ def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps):
         f"s³ + {base.msd.damping:g}s² + {base.msd.stiffness + base.kappa_a[0] * base.sigma_o_prime_inv[0]:g}s + "
         f"{base.kappa_a[0] * base.sigma_o_inv[0]:g} fails Routh's test): the finite-τ belief dynamics are what "
         "damp the AIC at these gains.",
+        "",
+    ]
+    pid = runs["pid_limit"]
+    limit_run, drake_run = pid[-2], pid[-1]
+    ref = limit_run.scenario
+    lines += [
+        "## The PID limit, continuously",
+        "",
+        f"![pid limit]({rel}/{figures['pid_limit']})",
+        "",
+        f"Settings changed for this comparison only: Σ_o⁻¹ = {ref.sigma_o_inv[0]:g} (so the PI loop, ki = "
+        f"{ref.kappa_a[0] * ref.sigma_o_inv[0]:g}, is stable on this plant), κ_μ = {ref.kappa_mu[0]:g}/s (so the "
+        "explicit belief update stays stable at large τ⁻¹), no noise, no action limit.",
+        "",
+        "| τ⁻¹ | max \\|x_τ − x_PID mode\\| (m) |",
+        "|---|---|",
+    ]
+    gaps = [float(np.max(np.abs(r.data["q"] - limit_run.data["q"]))) for r in pid[:-2]]
+    for tau, gap in zip(PID_LIMIT_TAU_INV, gaps):
+        lines.append(f"| {tau:g} | {gap:.4f} |")
+    to_drake = float(np.max(np.abs(limit_run.data["q"] - drake_run.data["q"])))
+    shrinking = all(a > b for a, b in zip(gaps, gaps[1:]))
+    lines += [
+        "",
+        ("The gap to the limit shrinks as τ⁻¹ grows. " if shrinking else "The gap to the limit does **not** shrink monotonically. ")
+        + f"The PID mode (`tau_inv: .inf`) and Drake's `PidController` with kp = κ_a Σ_o'⁻¹, ki = κ_a Σ_o⁻¹ and "
+        f"kd = 0 differ by at most {to_drake:.1e} m over the run.",
         "",
     ]
     names = {"sensory_precision": ("Σ_o⁻¹ and Σ_o'⁻¹", "κ_σ"), "tau": ("τ⁻¹", "κ_τ")}
