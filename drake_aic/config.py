@@ -199,18 +199,18 @@ def validate(s: Scenario) -> Scenario:
     for name in state_like:
         _check(name, getattr(s, name), finite, "finite numbers")
     for name in ("kappa_mu", "kappa_a", "kappa_sigma", "kappa_tau"):
-        _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), "0 <= value < inf (1/s)")
+        _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), _ALLOWED[name])
     for name in ("sigma_mu_inv", "sigma_mu_prime_inv", "sigma_o_inv", "sigma_o_prime_inv"):
-        _check(name, getattr(s, name), lambda v: finite(v) & (v > 0), "0 < precision < inf")
-    _check("precision_min", s.precision_min, lambda v: finite(v) & (v > 0), "0 < precision_min < inf")
+        _check(name, getattr(s, name), lambda v: finite(v) & (v > 0), _ALLOWED[name])
+    _check("precision_min", s.precision_min, lambda v: finite(v) & (v > 0), _ALLOWED["precision_min"])
     _check(
         "precision_max",
         s.per_joint("precision_max"),
         lambda v: v > s.per_joint("precision_min"),
-        "precision_min < precision_max (inf allowed)",
+        _ALLOWED["precision_max"],
     )
-    _check("tau_inv_min", s.tau_inv_min, lambda v: finite(v) & (v > 0), "0 < tau_inv_min < inf")
-    _check("tau_inv", s.tau_inv, lambda v: v >= 0, "0 <= tau_inv <= .inf (0: filter limit, .inf: PID limit)")
+    _check("tau_inv_min", s.tau_inv_min, lambda v: finite(v) & (v > 0), _ALLOWED["tau_inv_min"])
+    _check("tau_inv", s.tau_inv, lambda v: v >= 0, _ALLOWED["tau_inv"])
     if "tau" in s.learn:
         _check(
             "tau_inv",
@@ -228,12 +228,12 @@ def validate(s: Scenario) -> Scenario:
                 f"precision_min ({lo.tolist()}) <= value <= precision_max ({hi.tolist()}) "
                 "while sensory_precision is learned",
             )
-    _check("action_limit", s.action_limit, lambda v: v > 0, "0 < action_limit <= .inf")
-    _check("noise_std", s.noise_std, lambda v: finite(v) & (v >= 0), "0 <= noise_std < inf")
+    _check("action_limit", s.action_limit, lambda v: v > 0, _ALLOWED["action_limit"])
+    _check("noise_std", s.noise_std, lambda v: finite(v) & (v >= 0), _ALLOWED["noise_std"])
     _check("seed", s.seed, lambda v: (v >= 0) & (v < 2**31), "0 <= seed < 2^31")
     for name in ("kp", "ki", "kd"):
         if getattr(s, name):
-            _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), "0 <= gain < inf")
+            _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), _ALLOWED[name])
     _check("payload_mass", s.payload_mass, lambda v: finite(v) & (v >= 0) & (v <= 3), "0 <= payload_mass <= 3 kg")
     if s.payload_mass > 0 and s.plant != "panda":
         raise ValueError("payload_mass: only the panda plant carries a payload; allowed: 0 for msd")

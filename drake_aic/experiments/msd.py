@@ -57,6 +57,12 @@ def _axes_labels(ax, ylabel="position (m)"):
     ax.legend(fontsize=8)
 
 
+def _save(fig, path):
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
 def _target(ax, run):
     ax.plot(run.data["t"], run.data["target"][0], "k--", lw=1.2, label="target $\\mu_d$")
 
@@ -70,9 +76,7 @@ def plot_estimation(runs, path):
     _target(ax, runs[0])
     ax.set_title("Estimation only (no action): higher $\\tau^{-1}$, more bias toward the target")
     _axes_labels(ax)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_control(runs, path):
@@ -82,9 +86,7 @@ def plot_control(runs, path):
     _target(ax, runs[0])
     ax.set_title("Control: higher $\\tau^{-1}$, more aggressive control and overshoot")
     _axes_labels(ax)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_pid_limit(runs, path):
@@ -97,9 +99,7 @@ def plot_pid_limit(runs, path):
     _target(ax, runs[0])
     ax.set_title("The τ⁻¹ → ∞ limit is Drake's PI controller")
     _axes_labels(ax)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def plot_learning(fixed, learned, what, kappa, path):
@@ -125,9 +125,7 @@ def plot_learning(fixed, learned, what, kappa, path):
             axes[2].plot(run.data["t"], run.data["tau_inverse"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
         _axes_labels(axes[2], "learned $\\tau^{-1}$")
     axes[2].set_title("learned hyperparameters")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    _save(fig, path)
 
 
 def _choose_rate(sweep_runs):
