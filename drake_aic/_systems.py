@@ -39,9 +39,13 @@ class NamedParameters:
         """Sets parameter ``name`` (a scalar means the same value on every joint)."""
         if name not in self._param_index:
             raise ValueError(f"{self.get_name()}: unknown parameter '{name}'; known: {self.parameter_names()}")
-        size = self._param_size[name]
-        value = np.broadcast_to(np.asarray(value, dtype=float), (size,))
+        value = per_joint(value, self._param_size[name])
         context.get_mutable_numeric_parameter(self._param_index[name]).SetFromVector(value)
+
+
+def per_joint(value, n: int) -> np.ndarray:
+    """A scalar (the same on every joint) or an n-vector, as a float n-vector."""
+    return np.broadcast_to(np.asarray(value, dtype=float), (n,)).copy()
 
 
 def clip(x, lo, hi):

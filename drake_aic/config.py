@@ -118,7 +118,7 @@ class Scenario:
         for name in _PER_JOINT:
             if len(out[name]) > 0:
                 out[name] = self.per_joint(name).tolist()
-        return _json_safe(out)
+        return json_safe(out)
 
     def replace(self, **changes) -> "Scenario":
         """A validated copy with ``changes`` applied."""
@@ -148,13 +148,16 @@ _ALLOWED = {
 _MAY_BE_EMPTY = ("initial_mu", "initial_mu_prime", "kp", "ki", "kd")
 
 
-def _json_safe(x):
+def json_safe(x):
+    """x with numpy scalars made Python numbers and non-finite floats made strings (JSON has no inf)."""
     if isinstance(x, dict):
-        return {k: _json_safe(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, float) and not math.isfinite(x):
-        return str(x)
+        return {str(k): json_safe(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [json_safe(v) for v in x]
+    if isinstance(x, (float, np.floating)):
+        return float(x) if math.isfinite(x) else str(float(x))
+    if isinstance(x, np.integer):
+        return int(x)
     return x
 
 

@@ -6,7 +6,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters, all_finite, clip, exceeds
+from drake_aic._systems import NamedParameters, all_finite, clip, exceeds, per_joint
 
 
 @TemplateSystem.define("ActiveInferenceController_")
@@ -68,8 +68,8 @@ def ActiveInferenceController_(T):
                 num_joints=n,
                 time_step=float(time_step),
                 initial_action=np.zeros(n) if initial_action is None else np.asarray(initial_action, float),
-                kappa_a=np.broadcast_to(kappa_a, n).astype(float),
-                action_limit=np.broadcast_to(action_limit, n).astype(float),
+                kappa_a=per_joint(kappa_a, n),
+                action_limit=per_joint(action_limit, n),
             )
             a = self._args
             self._n = n

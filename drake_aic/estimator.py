@@ -6,7 +6,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters
+from drake_aic._systems import NamedParameters, per_joint
 
 
 @TemplateSystem.define("FreeEnergyEstimator_")
@@ -75,9 +75,9 @@ def FreeEnergyEstimator_(T):
                 num_joints=n,
                 time_step=float(time_step),
                 initial_belief=np.zeros(3 * n) if initial_belief is None else np.asarray(initial_belief, float),
-                kappa_mu=np.broadcast_to(kappa_mu, n).astype(float),
-                sigma_mu_inv=np.broadcast_to(sigma_mu_inv, n).astype(float),
-                sigma_mu_prime_inv=np.broadcast_to(sigma_mu_prime_inv, n).astype(float),
+                kappa_mu=per_joint(kappa_mu, n),
+                sigma_mu_inv=per_joint(sigma_mu_inv, n),
+                sigma_mu_prime_inv=per_joint(sigma_mu_prime_inv, n),
                 pid_joints=np.zeros(n, bool) if pid_joints is None else np.asarray(pid_joints, bool),
                 log_det=bool(log_det),
             )

@@ -5,7 +5,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters, clip
+from drake_aic._systems import NamedParameters, clip, per_joint
 
 LEARNABLE = ("tau", "sensory_precision")
 
@@ -80,19 +80,18 @@ def HyperparameterLearner_(T):
             unknown = set(learn) - set(LEARNABLE)
             if unknown:
                 raise ValueError(f"learn: unknown entries {sorted(unknown)}; allowed: {list(LEARNABLE)}")
-            per_joint = lambda v: np.broadcast_to(v, n).astype(float)  # noqa: E731
             self._args = dict(
                 num_joints=n,
                 time_step=float(time_step),
-                sigma_o_inv=per_joint(sigma_o_inv),
-                sigma_o_prime_inv=per_joint(sigma_o_prime_inv),
-                tau_inv=per_joint(tau_inv),
+                sigma_o_inv=per_joint(sigma_o_inv, n),
+                sigma_o_prime_inv=per_joint(sigma_o_prime_inv, n),
+                tau_inv=per_joint(tau_inv, n),
                 learn=tuple(learn),
-                kappa_sigma=per_joint(kappa_sigma),
-                kappa_tau=per_joint(kappa_tau),
-                precision_min=per_joint(precision_min),
-                precision_max=per_joint(precision_max),
-                tau_inv_min=per_joint(tau_inv_min),
+                kappa_sigma=per_joint(kappa_sigma, n),
+                kappa_tau=per_joint(kappa_tau, n),
+                precision_min=per_joint(precision_min, n),
+                precision_max=per_joint(precision_max, n),
+                tau_inv_min=per_joint(tau_inv_min, n),
                 log_det=bool(log_det),
             )
             a = self._args

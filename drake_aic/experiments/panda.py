@@ -1389,21 +1389,11 @@ def _write_json(path, ctx):
         "wall_seconds": ctx["wall"],
         "quick": ctx["quick"],
     }
+    from drake_aic.config import json_safe
+
     with open(path, "w") as f:
-        json.dump(_json_safe(data), f, indent=1)
+        json.dump(json_safe(data), f, indent=1)
         f.write("\n")
-
-
-def _json_safe(x):
-    if isinstance(x, dict):
-        return {str(k): _json_safe(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_json_safe(v) for v in x]
-    if isinstance(x, (float, np.floating)):
-        return float(x) if math.isfinite(x) else str(float(x))
-    if isinstance(x, np.integer):
-        return int(x)
-    return x
 
 
 # ============================================================================ main
