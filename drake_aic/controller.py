@@ -6,7 +6,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters, all_finite, clip, exceeds, per_joint
+from drake_aic._systems import NamedParameters, all_finite, clip_and_flag, per_joint
 
 
 @TemplateSystem.define("ActiveInferenceController_")
@@ -63,7 +63,6 @@ def ActiveInferenceController_(T):
         ):
             LeafSystem_[T].__init__(self, converter)
             n = int(num_joints)
-            self._init_parameters(T)
             self._args = dict(
                 num_joints=n,
                 time_step=float(time_step),
@@ -80,8 +79,8 @@ def ActiveInferenceController_(T):
 
             self._action = self.DeclareDiscreteState(BasicVector_[T](a["initial_action"]))
             self._clips = self.DeclareDiscreteState(n)
-            self._declare_parameter("kappa_a", a["kappa_a"])
-            self._declare_parameter("action_limit", a["action_limit"])
+            self._declare_parameters(T, n, {"kappa_a": a["kappa_a"], "action_limit": a["action_limit"]})
+            self._h = a["time_step"]
 
             # One Euler step per context, shared by the actuation output and the update.
             self._step_cache = self.DeclareCacheEntry(
@@ -115,7 +114,8 @@ def ActiveInferenceController_(T):
 
         def _calc_gains(self, context, output):
             p = self._sensory_precision.Eval(context)
-            kp, ki = fe.equivalent_pid_gains(self.get_parameter(context, "kappa_a"), p[: self._n], p[self._n :])
+            kappa_a, _ = self._parameters(context)
+            kp, ki = fe.equivalent_pid_gains(kappa_a, p[: self._n], p[self._n :])
             output.SetFromVector(np.concatenate([kp, ki]))
 
         def _calc_step(self, context, value):
@@ -128,28 +128,22 @@ def ActiveInferenceController_(T):
             belief_vec = self._belief.Eval(context)
             p = self._sensory_precision.Eval(context)
             if not all_finite(obs, belief_vec, p):
-                bad = [
-                    port.get_name()
-                    for port, value in (
-                        (self._observation, obs),
-                        (self._belief, belief_vec),
-                        (self._sensory_precision, p),
-                    )
-                    if not all_finite(value)
-                ]
-                raise RuntimeError(
-                    f"controller: non-finite value on input port(s) {bad} at t = {context.get_time():.6g} s; "
-                    "refusing to compute a torque from it"
-                )
+                self._refuse(context, obs, belief_vec, p)
             belief = fe.Belief.from_vector(belief_vec, n)
             errors = fe.sensory_prediction_errors(obs[:n], obs[n:], belief)
-            precisions = fe.Precisions(o=p[:n], o_prime=p[n:], mu=None, mu_prime=None)
+            precisions = fe.Precisions(p[:n], p[n:], None, None)
+            kappa_a, limit = self._parameters(context)
             a = context.get_discrete_state(self._action).CopyToVector()
-            a_new = a + self._args["time_step"] * fe.action_rate(
-                errors, precisions, self.get_parameter(context, "kappa_a")
+            a_new = a + self._h * fe.action_rate(errors, precisions, kappa_a)
+            return clip_and_flag(a_new, -limit, limit)
+
+        def _refuse(self, context, *values):
+            ports = (self._observation, self._belief, self._sensory_precision)
+            bad = [port.get_name() for port, value in zip(ports, values) if not all_finite(value)]
+            raise RuntimeError(
+                f"controller: non-finite value on input port(s) {bad} at t = {context.get_time():.6g} s; "
+                "refusing to compute a torque from it"
             )
-            limit = self.get_parameter(context, "action_limit")
-            return clip(a_new, -limit, limit), exceeds(a_new, -limit, limit)
 
         def _calc_actuation(self, context, output):
             output.SetFromVector(self._step_cache.Eval(context)[0])
@@ -157,8 +151,10 @@ def ActiveInferenceController_(T):
         def _update(self, context, discrete_state):
             a_next, clipped = self._step_cache.Eval(context)
             discrete_state.get_mutable_vector(self._action).SetFromVector(a_next)
-            counts = context.get_discrete_state(self._clips).CopyToVector()
-            discrete_state.get_mutable_vector(self._clips).SetFromVector(counts + clipped)
+            # discrete_state starts as a copy of the current state: untouched counts stay.
+            if clipped.dtype == object or clipped.any():
+                counts = context.get_discrete_state(self._clips).CopyToVector()
+                discrete_state.get_mutable_vector(self._clips).SetFromVector(counts + clipped)
 
     return Impl
 

@@ -70,7 +70,6 @@ def FreeEnergyEstimator_(T):
         ):
             LeafSystem_[T].__init__(self, converter)
             n = int(num_joints)
-            self._init_parameters(T)
             self._args = dict(
                 num_joints=n,
                 time_step=float(time_step),
@@ -93,21 +92,23 @@ def FreeEnergyEstimator_(T):
             self._tau_inverse = self.DeclareVectorInputPort("tau_inverse", n)
 
             self._state = self.DeclareDiscreteState(BasicVector_[T](a["initial_belief"]))
-            for name in ("kappa_mu", "sigma_mu_inv", "sigma_mu_prime_inv"):
-                self._declare_parameter(name, a[name])
+            self._declare_parameters(T, n, {k: a[k] for k in ("kappa_mu", "sigma_mu_inv", "sigma_mu_prime_inv")})
+            self._h = a["time_step"]
 
             state_ticket = self.discrete_state_ticket(self._state)
             belief_deps = {state_ticket}
             if self._any_pid:
                 belief_deps.add(self._target.ticket())
-            self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=belief_deps)
+                self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=belief_deps)
+            else:
+                self.DeclareStateOutputPort("belief", self._state)  # the state itself: no Python per step
             error_deps = belief_deps | {self._observation.ticket(), self._target.ticket(), self._tau_inverse.ticket()}
-            # The errors are computed once per step and shared by two outputs and the update.
+            # Belief, τ⁻¹ and errors are computed once per step, shared by two outputs and the update.
             self._errors_cache = self.DeclareCacheEntry(
-                "prediction errors",
+                "belief, tau_inverse as used, prediction errors",
                 ValueProducer(
                     allocate=lambda: AbstractValue.Make(None),
-                    calc=lambda context, value: value.set_value(self._errors(context, self._belief(context))),
+                    calc=lambda context, value: value.set_value(self._evaluate(context)),
                 ),
                 prerequisites_of_calc=error_deps,
             )
@@ -141,67 +142,51 @@ def FreeEnergyEstimator_(T):
                 belief = fe.Belief(*(np.where(self._pid, lim, b) for lim, b in zip(limit, belief)))
             return belief
 
-        def _tau_inv(self, context):
-            tau_inv = self._tau_inverse.Eval(context)
-            # Joints in the PID limit never multiply by their (infinite) τ⁻¹.
-            if not self._any_pid:
-                return tau_inv
-            return np.where(self._pid, 0.0 * self._target.Eval(context), tau_inv)
-
-        def _errors(self, context, belief) -> fe.PredictionErrors:
+        def _evaluate(self, context):
+            """(belief, τ⁻¹ as used, prediction errors) of this step."""
+            belief = self._belief(context)
             obs = self._observation.Eval(context)
             o, o_prime = obs[: self._n], obs[self._n :]
             mu_d = self._target.Eval(context)
-            errors = fe.prediction_errors(o, o_prime, belief, mu_d, self._tau_inv(context))
-            if self._any_pid:
-                limit = fe.pid_limit_errors(o, o_prime, mu_d)
-                errors = fe.PredictionErrors(*(np.where(self._pid, lim, e) for lim, e in zip(limit, errors)))
-            return errors
+            tau_inv = self._tau_inverse.Eval(context)
+            if not self._any_pid:
+                return belief, tau_inv, fe.prediction_errors(o, o_prime, belief, mu_d, tau_inv)
+            # Joints in the PID limit never multiply by their (infinite) τ⁻¹.
+            tau_inv = np.where(self._pid, 0.0 * mu_d, tau_inv)
+            errors = fe.prediction_errors(o, o_prime, belief, mu_d, tau_inv)
+            limit = fe.pid_limit_errors(o, o_prime, mu_d)
+            errors = fe.PredictionErrors(*(np.where(self._pid, lim, e) for lim, e in zip(limit, errors)))
+            return belief, tau_inv, errors
 
         def _precisions(self, context) -> fe.Precisions:
             p_sense = self._sensory_precision.Eval(context)
-            return fe.Precisions(
-                o=p_sense[: self._n],
-                o_prime=p_sense[self._n :],
-                mu=self.get_parameter(context, "sigma_mu_inv"),
-                mu_prime=self.get_parameter(context, "sigma_mu_prime_inv"),
-            )
+            _, sigma_mu_inv, sigma_mu_prime_inv = self._parameters(context)
+            return fe.Precisions(p_sense[: self._n], p_sense[self._n :], sigma_mu_inv, sigma_mu_prime_inv)
 
         # --- outputs ------------------------------------------------------
         def _calc_belief(self, context, output):
             output.SetFromVector(self._belief(context).stacked())
 
         def _calc_errors(self, context, output):
-            output.SetFromVector(self._errors_cache.Eval(context).stacked())
+            output.SetFromVector(self._errors_cache.Eval(context)[2].stacked())
 
         def _calc_free_energy(self, context, output):
-            errors = self._errors_cache.Eval(context)
+            errors = self._errors_cache.Eval(context)[2]
             output.SetFromVector([fe.free_energy(errors, self._precisions(context), log_det=self._log_det)])
 
         def _calc_prior_precision(self, context, output):
-            output.SetFromVector(
-                np.concatenate(
-                    [self.get_parameter(context, "sigma_mu_inv"), self.get_parameter(context, "sigma_mu_prime_inv")]
-                )
-            )
+            output.SetFromVector(np.concatenate(self._parameters(context)[1:]))
 
         # --- update -------------------------------------------------------
         def _update(self, context, discrete_state):
-            belief = self._belief(context)
-            errors = self._errors_cache.Eval(context)
-            rate = fe.belief_rate(
-                errors,
-                self._precisions(context),
-                belief,
-                self._tau_inv(context),
-                self.get_parameter(context, "kappa_mu"),
-            )
-            h = self._args["time_step"]
-            new = fe.Belief(*(b + h * r for b, r in zip(belief, rate)))
+            belief, tau_inv, errors = self._errors_cache.Eval(context)
+            kappa_mu = self._parameters(context)[0]
+            rate = fe.belief_rate(errors, self._precisions(context), belief, tau_inv, kappa_mu)
+            new = np.concatenate(belief) + self._h * np.concatenate(rate)
             if self._any_pid:
-                limit = fe.pid_limit_belief(self._target.Eval(context))
-                new = fe.Belief(*(np.where(self._pid, lim, b) for lim, b in zip(limit, new)))
-            discrete_state.get_mutable_vector(self._state).SetFromVector(new.stacked())
+                limit = fe.pid_limit_belief(self._target.Eval(context)).stacked()
+                new = np.where(np.tile(self._pid, 3), limit, new)
+            discrete_state.get_mutable_vector(self._state).SetFromVector(new)
 
     return Impl
 

@@ -70,7 +70,6 @@ class Belief(NamedTuple):
 
     @staticmethod
     def from_vector(x, n: int) -> "Belief":
-        x = np.asarray(x)
         return Belief(x[:n], x[n : 2 * n], x[2 * n : 3 * n])
 
     def stacked(self) -> np.ndarray:
@@ -79,15 +78,17 @@ class Belief(NamedTuple):
 
 def sensory_prediction_errors(o, o_prime, belief: Belief) -> PredictionErrors:
     """ε_o and ε_o' only (the prior errors left as None): all the action law needs."""
-    return PredictionErrors(o=o - belief.mu, o_prime=o_prime - belief.mu_prime, mu=None, mu_prime=None)
+    return PredictionErrors(o - belief.mu, o_prime - belief.mu_prime, None, None)
 
 
 def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionErrors:
     """The four prediction errors of paper §III-B."""
-    sensory = sensory_prediction_errors(o, o_prime, belief)
-    return sensory._replace(
-        mu=belief.mu_prime - tau_inv * (mu_d - belief.mu),
-        mu_prime=belief.mu_pp + tau_inv * belief.mu_prime,
+    mu, mu_prime, mu_pp = belief
+    return PredictionErrors(
+        o - mu,
+        o_prime - mu_prime,
+        mu_prime - tau_inv * (mu_d - mu),
+        mu_pp + tau_inv * mu_prime,
     )
 
 
@@ -99,19 +100,20 @@ def free_energy(errors: PredictionErrors, precisions: Precisions, *, log_det: bo
     """
     total = 0.0
     for e, p in zip(errors, precisions):
-        total = total + np.sum(p * e * e)
+        total = total + (p * e) @ e
         if log_det:
-            total = total - np.sum(np.log(p))
+            total = total - np.log(p).sum()
     return 0.5 * total
 
 
 def gradient_belief(errors: PredictionErrors, precisions: Precisions, tau_inv):
     """(∂F/∂μ, ∂F/∂μ', ∂F/∂μ'')."""
     e, p = errors, precisions
-    d_mu = tau_inv * p.mu * e.mu - p.o * e.o
-    d_mu_p = p.mu * e.mu + tau_inv * p.mu_prime * e.mu_prime - p.o_prime * e.o_prime
-    d_mu_pp = p.mu_prime * e.mu_prime
-    return d_mu, d_mu_p, d_mu_pp
+    weighted_mu = p.mu * e.mu  # P_μ ε_μ
+    weighted_mu_prime = p.mu_prime * e.mu_prime  # P_μ' ε_μ' = ∂F/∂μ''
+    d_mu = tau_inv * weighted_mu - p.o * e.o
+    d_mu_p = weighted_mu + tau_inv * weighted_mu_prime - p.o_prime * e.o_prime
+    return d_mu, d_mu_p, weighted_mu_prime
 
 
 def gradient_action(errors: PredictionErrors, precisions: Precisions):

@@ -5,7 +5,7 @@ from pydrake.systems.framework import BasicVector_, LeafSystem_
 from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters, clip, per_joint
+from drake_aic._systems import NamedParameters, at_least, clip, per_joint
 
 LEARNABLE = ("tau", "sensory_precision")
 
@@ -76,7 +76,6 @@ def HyperparameterLearner_(T):
         ):
             LeafSystem_[T].__init__(self, converter)
             n = int(num_joints)
-            self._init_parameters(T)
             unknown = set(learn) - set(LEARNABLE)
             if unknown:
                 raise ValueError(f"learn: unknown entries {sorted(unknown)}; allowed: {list(LEARNABLE)}")
@@ -109,8 +108,10 @@ def HyperparameterLearner_(T):
                 BasicVector_[T](np.concatenate([a["sigma_o_inv"], a["sigma_o_prime_inv"]]))
             )
             self._tau = self.DeclareDiscreteState(BasicVector_[T](a["tau_inv"]))
-            for name in ("kappa_sigma", "kappa_tau", "precision_min", "precision_max", "tau_inv_min"):
-                self._declare_parameter(name, a[name])
+            names = ("kappa_sigma", "kappa_tau", "precision_min", "precision_max", "tau_inv_min")
+            self._declare_parameters(T, n, {k: a[k] for k in names})
+            self._any_pid = bool(np.any(self._pid))
+            self._h = a["time_step"]
 
             self.DeclareStateOutputPort("sensory_precision", self._precision)
             self.DeclareStateOutputPort("tau_inverse", self._tau)
@@ -121,28 +122,29 @@ def HyperparameterLearner_(T):
             Impl._construct(self, **other._args, converter=converter)
 
         def _update(self, context, discrete_state):
-            n, h = self._n, self._args["time_step"]
+            n, h = self._n, self._h
             obs = self._observation.Eval(context)
             belief = fe.Belief.from_vector(self._belief.Eval(context), n)
             mu_d = self._target.Eval(context)
+            p_prior = self._prior_precision.Eval(context)
+            kappa_sigma, kappa_tau, precision_min, precision_max, tau_inv_min = self._parameters(context)
             p_sense = context.get_discrete_state(self._precision).CopyToVector()
             tau_inv = context.get_discrete_state(self._tau).CopyToVector()
-            p_prior = self._prior_precision.Eval(context)
-            precisions = fe.Precisions(o=p_sense[:n], o_prime=p_sense[n:], mu=p_prior[:n], mu_prime=p_prior[n:])
-            finite_tau = np.where(self._pid, 0.0 * mu_d, tau_inv)
+            precisions = fe.Precisions(p_sense[:n], p_sense[n:], p_prior[:n], p_prior[n:])
+            finite_tau = np.where(self._pid, 0.0 * mu_d, tau_inv) if self._any_pid else tau_inv
             errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, finite_tau)
-            param = lambda name: self.get_parameter(context, name)  # noqa: E731
 
             if self._learn_precision:
-                d_o, d_op = fe.sensory_precision_rate(errors, precisions, param("kappa_sigma"), log_det=self._log_det)
-                lo, hi = param("precision_min"), param("precision_max")
-                new_p = np.concatenate([clip(p_sense[:n] + h * d_o, lo, hi), clip(p_sense[n:] + h * d_op, lo, hi)])
+                rate = fe.sensory_precision_rate(errors, precisions, kappa_sigma, log_det=self._log_det)
+                lo, hi = np.concatenate((precision_min, precision_min)), np.concatenate((precision_max, precision_max))
+                new_p = clip(p_sense + h * np.concatenate(rate), lo, hi)
                 discrete_state.get_mutable_vector(self._precision).SetFromVector(new_p)
             if self._learn_tau:
-                d_tau = fe.tau_inv_rate(errors, precisions, belief, mu_d, param("kappa_tau"))
-                lo = param("tau_inv_min")
-                new_tau = clip(finite_tau + h * d_tau, lo, 0.0 * lo + np.inf)
-                discrete_state.get_mutable_vector(self._tau).SetFromVector(np.where(self._pid, tau_inv, new_tau))
+                d_tau = fe.tau_inv_rate(errors, precisions, belief, mu_d, kappa_tau)
+                new_tau = at_least(finite_tau + h * d_tau, tau_inv_min)
+                if self._any_pid:
+                    new_tau = np.where(self._pid, tau_inv, new_tau)
+                discrete_state.get_mutable_vector(self._tau).SetFromVector(new_tau)
 
         @property
         def _log_det(self):

@@ -114,7 +114,8 @@ from pydrake.multibody.tree import (
     WeldJoint_,
 )
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem_
+from pydrake.common.value import AbstractValue
+from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem_, ValueProducer
 from pydrake.systems.primitives import Adder
 from pydrake.systems.scalar_conversion import TemplateSystem
 
@@ -365,9 +366,9 @@ def _limit(prev, request, effort, step):
     if request.dtype != object and prev.dtype != object:
         delta = request - prev
         rate_active = np.abs(delta) > step
-        rate_limited = prev + np.clip(delta, -step, step)
+        rate_limited = prev + np.minimum(np.maximum(delta, -step), step)
         effort_active = np.abs(rate_limited) > effort
-        return np.clip(rate_limited, -effort, effort), effort_active, rate_active
+        return np.minimum(np.maximum(rate_limited, -effort), effort), effort_active, rate_active
     n = len(request)
     out = np.empty(n, dtype=object)
     effort_active = np.zeros(n, dtype=bool)
@@ -458,11 +459,21 @@ def TorqueLimiter_(T):
 
             self._request = self.DeclareVectorInputPort("torque_request", n)
             self._xd = self.DeclareDiscreteState(np.concatenate([tau0, np.zeros(2 * n)]))
+            # The limited torque and the active flags, computed once per step for the
+            # output and the update.
+            self._limited_cache = self.DeclareCacheEntry(
+                "limited torque, effort and rate flags",
+                ValueProducer(
+                    allocate=lambda: AbstractValue.Make(None),
+                    calc=lambda context, value: value.set_value(self._limited(context)),
+                ),
+                prerequisites_of_calc={self._request.ticket(), self.xd_ticket()},
+            )
             self.DeclareVectorOutputPort(
                 "torque",
                 n,
                 self._calc_torque,
-                prerequisites_of_calc={self._request.ticket(), self.xd_ticket()},
+                prerequisites_of_calc={self._limited_cache.ticket()},
             )
             self.DeclareVectorOutputPort(
                 "limit_counts", 2 * n, self._calc_counts, prerequisites_of_calc={self.xd_ticket()}
@@ -532,14 +543,13 @@ def TorqueLimiter_(T):
             return _limit(prev, request, self._effort, self._step)
 
         def _calc_torque(self, context, output):
-            out, _, _ = self._limited(context)
-            output.SetFromVector(out)
+            output.SetFromVector(self._limited_cache.Eval(context)[0])
 
         def _calc_counts(self, context, output):
             output.SetFromVector(self._x(context)[self._n :])
 
         def _update(self, context, discrete_state):
-            out, effort_active, rate_active = self._limited(context)
+            out, effort_active, rate_active = self._limited_cache.Eval(context)
             n = self._n
             x = self._x(context)
             effort_counts = x[n : 2 * n] + effort_active.astype(float)
