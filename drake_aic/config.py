@@ -25,7 +25,7 @@ from drake_aic.learner import LEARNABLE
 
 PLANTS = {"msd": 1, "panda": 7}
 TASKS = ("step", "pick_and_place")
-CONTROLLERS = ("aic", "pid", "pd")
+CONTROLLERS = ("aic", "pid", "pd", "none")
 
 
 def _list(*values):
@@ -47,10 +47,12 @@ class Scenario:
 
     plant: str = "msd"  # msd | panda
     task: str = "step"  # step | pick_and_place (panda only)
-    controller: str = "aic"  # aic | pid | pd (Drake's PidController; pd has ki = 0)
+    controller: str = "aic"  # aic | pid | pd (Drake's PidController; pd has ki = 0) | none (zero torque)
     time_step: float = 1e-3  # s, the control period (and the plant's step)
     duration: float = 15.0  # s
     close_loop: bool = True  # False: estimation only, zero torque on the plant
+    # s between logged samples; 0 = every control step. A multiple of time_step.
+    log_period: float = 0.0
 
     target: List[float] = _list(1.0)  # μ_d for the step task
     initial_position: List[float] = _list(0.0)
@@ -96,6 +98,11 @@ class Scenario:
     @property
     def num_steps(self) -> int:
         return int(round(self.duration / self.time_step))
+
+    @property
+    def log_every(self) -> int:
+        """Control steps between logged samples (1 = every step)."""
+        return 1 if self.log_period == 0 else int(round(self.log_period / self.time_step))
 
     @property
     def pid_joints(self) -> np.ndarray:
@@ -186,6 +193,12 @@ def validate(s: Scenario) -> Scenario:
     finite = np.isfinite
     _check("time_step", s.time_step, lambda v: finite(v) & (v > 0) & (v <= 0.1), "0 < time_step <= 0.1 s")
     _check("duration", s.duration, lambda v: finite(v) & (v >= s.time_step), f"time_step ({s.time_step}) <= duration < inf")
+    allowed = f"0 (every control step) or a whole multiple of time_step ({s.time_step} s), at most duration"
+    _check("log_period", s.log_period, lambda v: finite(v) & (v >= 0) & (v <= s.duration), allowed)
+    if s.log_period > 0:
+        ratio = s.log_period / s.time_step
+        if ratio < 1 - 1e-9 or abs(ratio - round(ratio)) > 1e-6:
+            raise ValueError(f"log_period: {s.log_period} is out of range; allowed: {allowed}")
     n = s.num_joints
     for name in _PER_JOINT:
         value = getattr(s, name)

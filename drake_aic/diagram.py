@@ -12,7 +12,10 @@ Subsystem names: ``plant``, ``sensor``, ``target``, ``estimator``,
 ``controller``, ``learner`` (plus ``log_<signal>`` loggers and, for the
 Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
 ``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
-``PidController`` under the name ``controller``, on the same plant and sensor.
+``PidController`` under the name ``controller``, on the same plant and sensor;
+with ``controller: none`` there is no controller at all and the plant gets zero
+torque (for the Panda: gravity compensation only), the reference for what the
+plant alone costs.
 """
 
 from dataclasses import dataclass, field
@@ -225,8 +228,9 @@ def _initialize_pid_integral(aic: AicDiagram, context):
 
 
 def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
-    """Builds the scenario's whole diagram, with loggers sampling every control step
-    (``loggers=False`` leaves them out, e.g. for a readable exported diagram)."""
+    """Builds the scenario's whole diagram, with loggers sampling every ``log_period``
+    seconds (every control step by default; ``loggers=False`` leaves them out, e.g. for
+    a readable exported diagram)."""
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
@@ -247,11 +251,14 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
             sensory_precision=learner.GetOutputPort("sensory_precision"),
             tau_inverse=learner.GetOutputPort("tau_inverse"),
         )
+    elif s.controller == "none":
+        actuation = builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(s.num_joints))).get_output_port()
+        signals["actuation"] = actuation
     else:
         actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
         signals["actuation"] = actuation
 
-    if s.close_loop:
+    if s.close_loop or s.controller == "none":
         builder.Connect(actuation, plant_ports.actuation)
     else:
         zero = builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(s.num_joints)))
@@ -260,7 +267,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
 
     sinks = {}
     for name, port in signals.items() if loggers else ():
-        sinks[name] = LogVectorOutput(port, builder, publish_period=s.time_step)
+        sinks[name] = LogVectorOutput(port, builder, publish_period=s.time_step * s.log_every)
         sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"aic_{s.plant}")

@@ -1,6 +1,7 @@
 """Run a scenario through Drake's Simulator and collect what every port logged.
 
-Column k of every logged signal is its value at t_k = k·h: for a block's
+Column k of every logged signal is its value at t_k = k·h (k·log_period when the
+log is decimated with ``log_period``): for a block's
 input, the value the block saw at step k; for a block's state, the value
 before the step-k update (loggers publish at t_k, before the discrete updates
 scheduled at t_k are applied). ``actuation`` column k is the command sent at
@@ -56,8 +57,14 @@ def collect(aic, context) -> dict:
 def summarize(scenario: Scenario, data: dict) -> dict:
     summary = metrics.summarize(data["t"], data["q"], data["target"])
     clipped = data.get("clipped_steps")
-    # Steps at which at least one joint's action hit its limit.
-    summary["clipped_steps"] = int(np.count_nonzero(np.any(np.diff(clipped, axis=1) > 0, axis=0))) if clipped is not None else 0
+    if clipped is None:
+        summary["clipped_steps"] = 0
+    elif scenario.log_every == 1:
+        # Steps at which at least one joint's action hit its limit.
+        summary["clipped_steps"] = int(np.count_nonzero(np.any(np.diff(clipped, axis=1) > 0, axis=0)))
+    else:
+        # Decimated log: the largest per-joint count, a lower bound of the exact number.
+        summary["clipped_steps"] = int(clipped[:, -1].max())
     for name in ("torque_limit_counts",):
         if name in data:
             n = scenario.num_joints

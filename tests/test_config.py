@@ -39,6 +39,10 @@ def refused(overrides, plant_name="msd"):
         (["noise_std=-0.1"], "noise_std", "0 <= noise_std"),
         (["time_step=0"], "time_step", "0 < time_step <= 0.1"),
         (["msd.mass=0"], "msd.mass", "0 < mass < inf"),
+        (["log_period=-0.01"], "log_period", "a whole multiple of time_step"),
+        (["log_period=0.0015"], "log_period", "a whole multiple of time_step"),
+        (["log_period=0.0005"], "log_period", "a whole multiple of time_step"),
+        (["log_period=100"], "log_period", "at most duration"),
     ],
 )
 def test_out_of_range_value_names_field_and_range(overrides, field, allowed):
@@ -228,3 +232,9 @@ def test_bad_yaml_file_refused(tmp_path):
     path.write_text("plant: msd\nsigma_o_inv: -3\n")
     with pytest.raises(ValueError, match=re.escape("sigma_o_inv: [-3.0] is out of range")):
         load_scenario(str(path))
+
+
+def test_log_period_sets_the_logging_decimation():
+    assert load_scenario("msd").log_every == 1  # 0: every control step
+    assert load_scenario("msd", ["log_period=0.01"]).log_every == 10
+    assert load_scenario("msd", ["log_period=0.001"]).log_every == 1

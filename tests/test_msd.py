@@ -14,6 +14,7 @@ import numpy as np
 import pytest
 
 from drake_aic.config import load_scenario
+from drake_aic.diagram import build_diagram
 from drake_aic.simulate import simulate
 
 
@@ -254,3 +255,21 @@ def test_no_nan_in_any_actuation(msd_run):
         assert np.all(np.isfinite(r.data["actuation"])), overrides
         assert r.summary["torque_finite"] is True, overrides
     assert set(msd_run.cache) >= set(map(tuple, ALL_SCENARIOS))
+
+
+def test_decimated_log_holds_every_kth_sample_of_the_full_log():
+    full = simulate(load_scenario("msd", ["duration=0.5"]))
+    decimated = simulate(load_scenario("msd", ["duration=0.5", "log_period=0.01"]))
+    np.testing.assert_allclose(decimated.data["t"], full.data["t"][::10], atol=1e-12)
+    for key in ("q", "belief", "actuation", "free_energy"):
+        np.testing.assert_array_equal(decimated.data[key], full.data[key][..., ::10])
+
+
+def test_controller_none_applies_zero_torque_and_adds_no_blocks():
+    run = simulate(load_scenario("msd", ["controller=none", "duration=1.0", "initial_position=0.5"]))
+    aic = build_diagram(load_scenario("msd", ["controller=none"]))
+    names = {system.get_name() for system in aic.diagram.GetSystems()}
+    assert not names & {"estimator", "controller", "learner"}
+    np.testing.assert_array_equal(run.data["actuation"], 0.0)
+    # The free mass-spring-damper oscillates about x = 0 from x(0) = 0.5.
+    assert run.data["q"][0].min() < 0.0 < run.data["q"][0].max()
