@@ -1,63 +1,679 @@
-"""``drake-aic bench``: speed and memory of the two main runs against stated goals.
+"""``drake-aic bench``: what the active inference controller costs, measured in one run.
 
-Goals (on the 2-core reference machine): the mass-spring-damper runs at least
-3× faster than real time, the Panda pick-and-place of the demo (with learning) at least
-2× faster than real time, and a whole Panda run with every port logged at
-1 kHz stays under 1 GiB of peak resident memory. The numbers are measured
-here, never typed in; ``--check`` turns a missed goal into exit code 1.
+Every figure comes from the same process run, so the ratios between them are what count
+on a noisy machine, not the absolute times. Each timed figure is the median of the
+repeats, reported with its spread (min, max); the repeats are interleaved across the
+variants of an item (a, b, c, a, b, c, ...) so machine noise hits every variant alike.
+Closed-loop runs time only ``Simulator.AdvanceTo``: the diagram, its context and
+``Simulator.Initialize()`` are built outside the timer (the build time is reported once).
+
+1. Diagram cost on the Panda pick-and-place (``loggers=False``): (a) plant + gravity
+   compensation with zero controller torque, (b) the same with Drake's C++
+   ``PidController`` (the tuned full PID of the last ``reproduce``), (c) the AIC without
+   updates, (d) the AIC with updates; the ratios c/b, d/b, d/a; and (d) with every port
+   logged at every step.
+2. Per-tick cost of the estimator, controller and learner, alone and wired together as
+   in :func:`drake_aic.diagram.add_active_inference`, with fixed inputs
+   (``ConstantVectorSource``). Every output that the loop would consume goes into a C++
+   ``ZeroOrderHold``, so it is evaluated once per tick; an empty diagram (``none``) is the
+   framework floor, and ``net`` = raw − floor of the same repeat.
+3. Peak RSS of fresh child processes running (d): build only (the baseline), full
+   logging, and decimated logging (``log_period`` = 0.01 s) for growing durations. The
+   figure is the child's VmHWM: its ``ru_maxrss`` (kept in the JSON) starts at the
+   parent's RSS, because Linux carries the high-water mark across ``exec``.
+4. Growth: wall time of (d) against simulated duration (a line fit), and µs per tick of
+   the wired blocks against the number of joints n.
+5. Table I's sweep through ``simulate_many`` on 1 worker and on every core, wall time
+   including process start-up.
+
+Targets are evaluated into ``targets``; ``--check`` turns a missed one into exit code 1.
+``--quick`` measures the same figures on short runs with fewer repeats (indicative only).
 """
 
+import concurrent.futures
+import datetime
+import importlib.metadata
 import json
-import resource
+import os
+import platform
+import shlex
+import subprocess
 import sys
 import time
+from dataclasses import asdict, dataclass
 
+import numpy as np
+from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import DiagramBuilder, LeafSystem
+from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
+
+from drake_aic import free_energy as fe
 from drake_aic.config import load_scenario
-from drake_aic.simulate import simulate
 
-GOALS = {
-    "msd_realtime_factor_min": 3.0,
-    "panda_realtime_factor_min": 2.0,
-    "peak_rss_mib_max": 1024.0,
-}
-
-
-def _time_run(scenario):
-    start = time.perf_counter()
-    run = simulate(scenario)
-    wall = time.perf_counter() - start
-    return {
-        "simulated_s": scenario.duration,
-        "wall_s": round(wall, 3),
-        "realtime_factor": round(scenario.duration / wall, 2),
-        "steps_per_s": round(scenario.num_steps / wall, 1),
-        "mae": run.summary["mae"],
-    }
+H = 1e-3  # s, the control period of every benchmark
+DEFAULT_OUT = os.path.join("out", "bench")
+LOG_PERIOD = 0.01  # s, the decimated logging of item 3
+MIB = 2.0**20
+BLOCKS = ("none", "estimator", "controller", "learner", "all")
+JOINTS = (1, 7, 21, 63)
+# The block that produces each signal a block reads, as wired in add_active_inference.
+PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_precision": "learner",
+            "tau_inverse": "learner", "actuation": "controller"}
+PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
+# Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}.
+RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
+          "d_over_a_ratio": ("d_aic_learning", "a_none"),
+          "logged_over_d_ratio": ("d_aic_learning_logged", "d_aic_learning")}
 
 
-def measure() -> dict:
-    msd = _time_run(load_scenario("msd"))
-    from drake_aic.experiments.panda import demo_scenario
+@dataclass(frozen=True)
+class Settings:
+    repeats: int
+    duration_s: float  # item 1; also a point of the duration growth
+    growth_durations_s: tuple
+    msd_duration_s: float
+    block_ticks: int
+    warmup_ticks: int
+    memory_durations_s: tuple  # decimated runs; the middle one is item 3's main figure
+    sweep_duration_s: float
+    sweep_runs: int
+    sweep_repeats: int
 
-    panda = _time_run(demo_scenario())
-    peak_mib = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0  # Linux: KiB
-    results = {"msd": msd, "panda_pick_and_place": panda, "peak_rss_mib": round(peak_mib, 1), "goals": GOALS}
-    results["met"] = {
-        "msd_realtime_factor_min": msd["realtime_factor"] >= GOALS["msd_realtime_factor_min"],
-        "panda_realtime_factor_min": panda["realtime_factor"] >= GOALS["panda_realtime_factor_min"],
-        "peak_rss_mib_max": peak_mib <= GOALS["peak_rss_mib_max"],
-    }
+
+FULL = Settings(5, 30.0, (10.0, 30.0, 100.0), 10.0, 3000, 100, (10.0, 30.0, 100.0), 30.0, 6, 5)
+QUICK = Settings(2, 2.0, (1.0, 2.0, 4.0), 2.0, 1000, 100, (1.0, 2.0, 4.0), 1.0, 2, 2)
+
+
+# ---------------------------------------------------------------------------- helpers
+def _stats(values) -> dict:
+    v = np.asarray(values, float)
+    return {"median": float(np.median(v)), "min": float(v.min()), "max": float(v.max()), "values": v.tolist()}
+
+
+def _interleaved(trials: dict, repeats: int) -> dict:
+    """{name: [result of each round]}: every trial is called once per round."""
+    results = {name: [] for name in trials}
+    for _ in range(repeats):
+        for name, trial in trials.items():
+            results[name].append(trial())
     return results
 
 
-def main(out=None, check=False) -> int:
-    results = measure()
-    text = json.dumps(results, indent=2)
-    print(text)
-    if out:
-        with open(out, "w") as f:
-            f.write(text + "\n")
-    missed = [k for k, ok in results["met"].items() if not ok]
-    if missed:
-        print(f"goals missed: {missed}", file=sys.stderr)
-    return 1 if (check and missed) else 0
+def _timed(f, *args, **kwargs) -> float:
+    start = time.perf_counter()
+    f(*args, **kwargs)
+    return time.perf_counter() - start
+
+
+def _fit(x, y) -> tuple:
+    """Slope, intercept and relative residuals of the least-squares line through (x, y)."""
+    x, y = np.asarray(x, float), np.asarray(y, float)
+    slope, intercept = np.polyfit(x, y, 1)
+    return float(slope), float(intercept), (np.abs(y - (slope * x + intercept)) / y).tolist()
+
+
+def machine() -> dict:
+    try:
+        with open("/proc/cpuinfo") as f:
+            cpu = next((line.split(":", 1)[1].strip() for line in f if line.startswith("model name")), "")
+    except OSError:
+        cpu = platform.processor()
+    return {"nproc": os.cpu_count(), "platform": platform.platform(), "cpu_model": cpu,
+            "python": platform.python_version(), "numpy": np.__version__,
+            "drake": importlib.metadata.version("drake"), "load_average_at_start": list(os.getloadavg()),
+            "date": datetime.datetime.now().astimezone().isoformat(timespec="seconds")}
+
+
+# ---------------------------------------------------------------------------- scenarios
+def pid_overrides() -> tuple:
+    """Overrides of the tuned full PID (``tuning.pid3`` of the last reproduce), and their source."""
+    from drake_aic.experiments.panda import RESULTS_JSON
+
+    path = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "results", RESULTS_JSON)
+    try:
+        with open(path) as f:
+            return json.load(f)["tuning"]["pid3"]["key"].split("|"), f"docs/results/{RESULTS_JSON}: tuning.pid3"
+    except (OSError, KeyError, ValueError):
+        return PID_FALLBACK, "fallback kp = 10, ki = 3, kd = 5 (no tuned gains found)"
+
+
+def panda_variants(duration: float, pid: list) -> dict:
+    """Item 1: {name: (what, scenario, loggers)}."""
+    from drake_aic.experiments.panda import demo_scenario
+
+    d = demo_scenario().replace(duration=duration)
+    return {
+        "a_none": ("plant + gravity compensation, zero controller torque",
+                   load_scenario("panda", ["controller=none"]).replace(duration=duration), False),
+        "b_drake_pid": ("plant + gravity compensation + Drake's C++ PidController",
+                        load_scenario("panda", pid).replace(duration=duration), False),
+        "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
+        "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
+        "d_aic_learning_logged": ("(d) with every port logged at every step", d, True),
+    }
+
+
+def table_i_scenarios(duration: float, runs: int) -> list:
+    """Table I's runs (each Σ_μ⁻¹ without, then with updates), the first ``runs`` of them."""
+    from drake_aic.experiments.panda import SIGMA_MU_INV, demo_scenario
+
+    learning = demo_scenario()
+    pairs = [(load_scenario("panda", [f"sigma_mu_inv={s!r}"]), learning.replace(sigma_mu_inv=[s]))
+             for s in SIGMA_MU_INV]
+    return [s.replace(duration=duration) for pair in pairs for s in pair][:runs]
+
+
+# ---------------------------------------------------------------------------- closed loop
+def _initialized(scenario, loggers: bool):
+    from drake_aic.diagram import build_diagram
+
+    aic = build_diagram(scenario, loggers=loggers)
+    simulator = Simulator(aic.diagram, aic.create_context())
+    simulator.Initialize()
+    return simulator
+
+
+def _build_once(scenario, loggers: bool) -> float:
+    """Seconds to build the diagram, create the context and initialize; an untimed warm-up follows."""
+    start = time.perf_counter()
+    simulator = _initialized(scenario, loggers)
+    build = time.perf_counter() - start
+    simulator.AdvanceTo(50 * scenario.time_step)
+    return build
+
+
+def _closed_loop_trial(scenario, loggers: bool):
+    def trial():
+        simulator = _initialized(scenario, loggers)
+        return _timed(simulator.AdvanceTo, scenario.num_steps * scenario.time_step)
+
+    return trial
+
+
+def _closed_loop_figures(scenario, seconds) -> dict:
+    return {"wall_s": _stats(seconds), "realtime_factor_ratio": _stats([scenario.duration / t for t in seconds]),
+            "us_per_step": _stats([1e6 * t / scenario.num_steps for t in seconds])}
+
+
+def measure_closed_loop(settings: Settings) -> tuple:
+    """Item 1, and item 4's duration growth and closed-loop n, interleaved in one set of rounds."""
+    pid, pid_source = pid_overrides()
+    variants = panda_variants(settings.duration_s, pid)
+    runs = {name: (s, logged) for name, (_, s, logged) in variants.items()}
+    d = runs["d_aic_learning"][0]
+    growth = {t: "d_aic_learning" if t == settings.duration_s else f"d_{t:g}s"
+              for t in sorted(settings.growth_durations_s)}
+    runs |= {name: (d.replace(duration=t), False) for t, name in growth.items() if name not in runs}
+    runs["msd_aic"] = (load_scenario("msd").replace(duration=settings.msd_duration_s), False)
+    builds = {name: _build_once(*run) for name, run in runs.items()}
+    times = _interleaved({name: _closed_loop_trial(*run) for name, run in runs.items()}, settings.repeats)
+
+    cost = {"simulated_s": settings.duration_s, "time_step_s": d.time_step, "repeats": settings.repeats,
+            "pid_gains_source": pid_source, "variants": {}}
+    for name, (what, s, logged) in variants.items():
+        cost["variants"][name] = {"what": what, "loggers": logged, "build_s": builds[name],
+                                  **_closed_loop_figures(s, times[name])}
+    for key, (num, den) in RATIOS.items():
+        cost[key] = _stats(np.divide(times[num], times[den]))
+
+    walls = [times[name] for name in growth.values()]
+    slope, intercept, residuals = _fit(list(growth), [np.median(w) for w in walls])
+    by_duration = {"simulated_s": list(growth), "wall_s": [_stats(w) for w in walls], "slope_s_per_s": slope,
+                   "intercept_s": intercept, "rel_residuals_ratio": residuals, "max_rel_residual_ratio": max(residuals)}
+    msd = runs["msd_aic"][0]
+    closed = {"n": [1, 7], "scenario": [f"msd, AIC without updates ({msd.duration:g} s)", "Panda (c)"],
+              "us_per_step": [_closed_loop_figures(msd, times["msd_aic"])["us_per_step"],
+                              cost["variants"]["c_aic"]["us_per_step"]]}
+    return cost, by_duration, closed
+
+
+# ---------------------------------------------------------------------------- blocks
+def _fixed_value(name: str, n: int) -> np.ndarray:
+    values = {"observation": np.r_[np.full(n, 0.1), np.full(n, 0.01)], "target": np.full(n, 0.5),
+              "belief": np.r_[np.full(n, 0.2), np.full(n, 0.1), np.zeros(n)], "tau_inverse": np.ones(n),
+              "sensory_precision": np.ones(2 * n), "prior_precision": np.ones(2 * n)}
+    return values[name]
+
+
+def _make_block(name: str, n: int):
+    from drake_aic.controller import ActiveInferenceController
+    from drake_aic.estimator import FreeEnergyEstimator
+    from drake_aic.learner import HyperparameterLearner
+
+    if name == "estimator":
+        return FreeEnergyEstimator(num_joints=n, time_step=H, kappa_mu=11.67)
+    if name == "controller":
+        return ActiveInferenceController(num_joints=n, time_step=H, kappa_a=200.0)
+    return HyperparameterLearner(num_joints=n, time_step=H, learn=("tau", "sensory_precision"),
+                                 kappa_sigma=1.0, kappa_tau=0.01)
+
+
+def block_diagram(n: int, which: str):
+    """The block(s) ``which`` with fixed inputs; each output the loop would consume ends in a ZOH."""
+    builder = DiagramBuilder()
+
+    def hold(port):
+        builder.Connect(port, builder.AddSystem(ZeroOrderHold(H, port.size())).get_input_port())
+
+    def fixed(name):
+        return builder.AddSystem(ConstantVectorSource(_fixed_value(name, n))).get_output_port()
+
+    names = {"all": ("estimator", "controller", "learner"), "none": ()}.get(which, (which,))
+    blocks = {name: builder.AddSystem(_make_block(name, n)) for name in names}
+    for block in blocks.values():
+        for port in (block.get_input_port(i) for i in range(block.num_input_ports())):
+            producer = blocks.get(PRODUCER.get(port.get_name()))
+            builder.Connect(producer.GetOutputPort(port.get_name()) if producer else fixed(port.get_name()), port)
+    for signal, producer in PRODUCER.items():
+        if producer in blocks and not any(b.HasInputPort(signal) for b in blocks.values()):
+            hold(blocks[producer].GetOutputPort(signal))
+    if not blocks:
+        hold(fixed("observation"))
+    return builder.Build()
+
+
+def _block_trial(n: int, which: str, settings: Settings):
+    def trial():
+        simulator = Simulator(block_diagram(n, which))
+        simulator.Initialize()
+        simulator.AdvanceTo(settings.warmup_ticks * H)
+        seconds = _timed(simulator.AdvanceTo, (settings.warmup_ticks + settings.block_ticks) * H)
+        return 1e6 * seconds / settings.block_ticks
+
+    return trial
+
+
+def measure_blocks(settings: Settings) -> tuple:
+    """Item 2, and item 4's growth in n: µs per 1 ms tick, raw and net of the empty-diagram floor."""
+    cases = [(n, w) for n in (1, 7) for w in BLOCKS]
+    cases += [(n, w) for n in JOINTS if n not in (1, 7) for w in ("none", "all")]
+    us = _interleaved({case: _block_trial(*case, settings) for case in cases}, settings.repeats)
+    tick_us = H * 1e6
+    cost = {"ticks": settings.block_ticks, "warmup_ticks": settings.warmup_ticks, "repeats": settings.repeats,
+            "tick_us": tick_us}
+    for n, which in cases:
+        raw, net = _stats(us[(n, which)]), _stats(np.subtract(us[(n, which)], us[(n, "none")]))
+        cost.setdefault(f"n{n}", {})[which] = {"raw_us_per_tick": raw, "net_us_per_tick": net,
+                                               "raw_tick_fraction": raw["median"] / tick_us,
+                                               "net_tick_fraction": net["median"] / tick_us}
+    wired = [cost[f"n{n}"]["all"]["raw_us_per_tick"] for n in JOINTS]
+    slope, intercept, _ = _fit(JOINTS, [w["median"] for w in wired])
+    return cost, {"n": list(JOINTS), "us_per_tick": wired, "slope_us_per_joint": slope, "intercept_us": intercept}
+
+
+# ---------------------------------------------------------------------------- memory
+def memory_child(duration: float, log_period: float, run: bool) -> None:
+    """Runs in a fresh process: builds (and with ``run`` simulates) (d); prints its peak RSS and log bytes."""
+    import resource
+
+    from drake_aic.experiments.panda import demo_scenario
+
+    scenario = demo_scenario().replace(duration=duration, log_period=log_period)
+    log_bytes = 0
+    if run:
+        from drake_aic.simulate import simulate
+
+        log_bytes = sum(a.nbytes for a in simulate(scenario).data.values())
+    else:
+        from drake_aic.diagram import build_diagram
+
+        build_diagram(scenario).create_context()
+    maxrss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+    try:
+        with open("/proc/self/status") as f:
+            hwm = next(int(line.split()[1]) for line in f if line.startswith("VmHWM:"))
+    except (OSError, StopIteration):
+        hwm = maxrss
+    print(json.dumps({"vmhwm_kib": hwm, "ru_maxrss_kib": maxrss, "log_bytes": log_bytes}))
+
+
+def _child_rss(duration: float, log_period: float, run: bool) -> dict:
+    code = f"from drake_aic.bench import memory_child; memory_child({duration!r}, {log_period!r}, {run!r})"
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
+    if done.returncode != 0:
+        raise RuntimeError(f"memory child failed: {done.stderr.strip()}")
+    out = json.loads(done.stdout.strip().splitlines()[-1])
+    return {"peak_rss_mib": out["vmhwm_kib"] / 1024, "ru_maxrss_mib": out["ru_maxrss_kib"] / 1024,
+            "log_bytes": out["log_bytes"]}
+
+
+def measure_memory(settings: Settings) -> dict:
+    """Item 3: one fresh child per figure (children run side by side: RSS is per process)."""
+    durations = list(settings.memory_durations_s)
+    middle = durations[len(durations) // 2]
+    jobs = {"baseline": (middle, 0.0, False), "full_log": (middle, 0.0, True)}
+    jobs |= {t: (t, LOG_PERIOD, True) for t in durations}
+    with concurrent.futures.ThreadPoolExecutor(max_workers=os.cpu_count() or 1) as pool:
+        rss = dict(zip(jobs, pool.map(lambda job: _child_rss(*job), jobs.values())))
+    peaks, logs = [rss[t]["peak_rss_mib"] for t in durations], [rss[t]["log_bytes"] for t in durations]
+    rss_slope = 100 * _fit(durations, peaks)[0]
+    log_slope = 100 * _fit(durations, np.divide(logs, MIB))[0]
+    return {"simulated_s": middle, "log_period_s": LOG_PERIOD, "peak_rss_source": "VmHWM of the child process",
+            "ru_maxrss_mib": {str(k): v["ru_maxrss_mib"] for k, v in rss.items()},
+            "baseline_rss_mib": rss["baseline"]["peak_rss_mib"],
+            "full_log_rss_mib": rss["full_log"]["peak_rss_mib"], "full_log_bytes": rss["full_log"]["log_bytes"],
+            "decimated_rss_mib": rss[middle]["peak_rss_mib"], "decimated_log_bytes": rss[middle]["log_bytes"],
+            "growth": {"simulated_s": durations, "peak_rss_mib": peaks, "log_bytes": logs,
+                       "rss_slope_mib_per_100s": rss_slope, "log_slope_mib_per_100s": log_slope,
+                       # simulate() holds every log twice: in the loggers and in the arrays it returns.
+                       "rss_slope_beyond_logs_mib_per_100s": rss_slope - 2 * log_slope}}
+
+
+# ---------------------------------------------------------------------------- sweep
+def measure_sweep(settings: Settings) -> dict:
+    """Item 5: Table I through simulate_many on 1 worker and on every core."""
+    from drake_aic.simulate import simulate_many
+
+    scenarios = table_i_scenarios(settings.sweep_duration_s, settings.sweep_runs)
+    cores = os.cpu_count() or 1
+    trials = {k: lambda k=k: _timed(simulate_many, scenarios, max_workers=k) for k in (1, cores)}
+    times = _interleaved(trials, settings.sweep_repeats)
+
+    def figures(k):
+        per_min = [60 * len(scenarios) / t for t in times[k]]
+        return {"workers": k, "wall_s": _stats(times[k]), "runs_per_min": _stats(per_min)}
+
+    return {"runs": len(scenarios), "simulated_s": settings.sweep_duration_s, "repeats": settings.sweep_repeats,
+            "cores": cores, "one_worker": figures(1), "all_cores": figures(cores),
+            "speedup_ratio": _stats(np.divide(times[1], times[cores]))}
+
+
+# ---------------------------------------------------------------------------- profile
+class _EmptyUpdate(LeafSystem):
+    """One periodic discrete update whose Python handler does nothing: the callback's cost."""
+
+    def __init__(self):
+        super().__init__()
+        self.DeclareDiscreteState(1)
+        self.DeclarePeriodicDiscreteUpdateEvent(H, 0.0, lambda context, state: None)
+
+
+def _unit_costs(repeats: int) -> dict:
+    """µs of the operations a Python block makes every tick (n = 7), each timed on its own."""
+    from drake_aic.estimator import FreeEnergyEstimator
+
+    block = FreeEnergyEstimator(num_joints=7, time_step=H)
+    context = block.CreateDefaultContext()
+    for i in range(block.num_input_ports()):
+        block.get_input_port(i).FixValue(context, np.ones(block.get_input_port(i).size()))
+    port, update = block.GetInputPort("observation"), block.AllocateDiscreteVariables()
+    x, y = np.ones(7), np.full(7, 2.0)
+    ops = {
+        "input port Eval (14)": lambda: port.Eval(context),
+        "discrete state read (21)": lambda: context.get_discrete_state(0).CopyToVector(),
+        "discrete state write (21)": lambda: update.get_mutable_vector(0).SetFromVector(np.ones(21)),
+        "parameter rows from the cache": lambda: block._parameters(context),
+        "one numpy ufunc on 7-vectors (x * y)": lambda: x * y,
+        "namedtuple of 3 arrays (fe.Belief)": lambda: fe.Belief(x, x, x),
+    }
+    costs = {name: _stats([1e6 * _timed(_loop, f, 20000) / 20000 for _ in range(repeats)]) for name, f in ops.items()}
+
+    def tick_us(system):
+        builder = DiagramBuilder()
+        if system is not None:
+            builder.AddSystem(system)
+        hold = builder.AddSystem(ZeroOrderHold(H, 1))  # a C++ discrete update: the framework floor
+        builder.Connect(builder.AddSystem(ConstantVectorSource([0.0])).get_output_port(), hold.get_input_port())
+        simulator = Simulator(builder.Build())
+        simulator.Initialize()
+        simulator.AdvanceTo(0.1)
+        return 1e6 * _timed(simulator.AdvanceTo, 3.1) / 3000
+
+    callback = [tick_us(_EmptyUpdate()) - tick_us(None) for _ in range(repeats)]
+    costs["Python discrete-update callback (empty handler)"] = _stats(callback)
+    return costs
+
+
+def _loop(f, count: int) -> None:
+    for _ in range(count):
+        f()
+
+
+def _profile_blocks(ticks: int) -> dict:
+    """cProfile of the three wired blocks (n = 7, fixed inputs): the top functions, per tick."""
+    import cProfile
+    import pstats
+
+    simulator = Simulator(block_diagram(7, "all"))
+    simulator.Initialize()
+    simulator.AdvanceTo(0.1)
+    profiler = cProfile.Profile()
+    profiler.enable()
+    simulator.AdvanceTo(0.1 + ticks * H)
+    profiler.disable()
+    stats = pstats.Stats(profiler).stats
+    total = sum(tottime for _, _, tottime, _, _ in stats.values())
+    rows = []
+    for (path, line, name), (_, calls, tottime, cumtime, _) in stats.items():
+        where = f"{os.path.basename(path)}:{line}({name})" if path != "~" else name
+        rows.append({"function": where, "calls_per_tick": calls / ticks, "own_us_per_tick": 1e6 * tottime / ticks,
+                     "cumulative_us_per_tick": 1e6 * cumtime / ticks, "own_share": tottime / total})
+    rows.sort(key=lambda row: -row["own_us_per_tick"])
+    return {"ticks": ticks, "profiled_us_per_tick": 1e6 * total / ticks, "top": rows[:15]}
+
+
+def measure_profile(settings: Settings) -> dict:
+    """Item 6 (why): the unit costs of a Python block's operations, and a profile of the blocks."""
+    return {"unit_costs_us": _unit_costs(settings.repeats), "blocks_profile": _profile_blocks(settings.block_ticks)}
+
+
+# ---------------------------------------------------------------------------- targets
+def _target(what: str, goal: float, measured: float, at_most: bool = True) -> dict:
+    return {"what": what, "goal": f"{'≤' if at_most else '≥'} {goal:g}", "goal_value": goal, "measured": measured,
+            "met": bool(measured <= goal if at_most else measured >= goal),
+            "margin": (goal - measured) if at_most else (measured - goal)}
+
+
+def evaluate_targets(r: dict) -> dict:
+    """{name: {what, goal, goal_value, measured, met, margin}}; margin ≥ 0 exactly when the target is met."""
+    cores = r["sweep"]["cores"]
+    return {
+        "d_over_b_ratio": _target("wall time of (d), the AIC with updates, over (b), Drake's PidController",
+                                  2.0, r["diagram_cost"]["d_over_b_ratio"]["median"]),
+        "blocks_n7_us_per_tick": _target("estimator + controller + learner wired, n = 7, raw µs per tick",
+                                         50.0, r["block_cost"]["n7"]["all"]["raw_us_per_tick"]["median"]),
+        "wall_linearity_max_rel_residual_ratio": _target(
+            "wall time of (d) against simulated duration: max relative residual of the line fit",
+            0.05, r["growth"]["duration"]["max_rel_residual_ratio"]),
+        "decimated_rss_slope_mib_per_100s": _target("peak RSS of decimated runs: MiB per 100 s simulated",
+                                                    5.0, r["memory"]["growth"]["rss_slope_mib_per_100s"]),
+        "sweep_speedup_ratio": _target(f"Table I sweep speed-up on {cores} cores", 1.8 if cores == 2 else 0.9 * cores,
+                                       r["sweep"]["speedup_ratio"]["median"], at_most=False),
+    }
+
+
+# ---------------------------------------------------------------------------- outputs
+def _spread(s: dict) -> str:
+    return f"{s['median']:.3g} ({s['min']:.3g}–{s['max']:.3g})"
+
+
+def _table(header, rows) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    return "\n".join(lines + ["| " + " | ".join(str(c) for c in row) + " |" for row in rows])
+
+
+def targets_table(targets: dict) -> str:
+    return _table(["target", "what", "goal", "measured", "met"],
+                  [[name, t["what"], t["goal"], f"{t['measured']:.3g}", "yes" if t["met"] else "**no**"]
+                   for name, t in targets.items()])
+
+
+def _errorbar(ax, x, figures, **kwargs) -> None:
+    """Medians of timed figures with their (min, max) as error bars."""
+    med = np.array([f["median"] for f in figures])
+    spread = [med - [f["min"] for f in figures], [f["max"] for f in figures] - med]
+    ax.errorbar(x, med, yerr=spread, capsize=3, linestyle="none", **kwargs)
+
+
+def plot_growth(r: dict, path: str) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
+    g, j, c = r["growth"]["duration"], r["growth"]["joints"], r["growth"]["closed_loop"]
+    t, n = np.asarray(g["simulated_s"]), np.asarray(j["n"])
+    _errorbar(left, t, g["wall_s"], marker="o", label="(d), median (min–max)")
+    left.plot(t, g["slope_s_per_s"] * t + g["intercept_s"], "-", label=f"fit: {g['slope_s_per_s']:.3g} s/s")
+    left.set(xlabel="simulated duration (s)", ylabel="wall time of AdvanceTo (s)", title="AIC with updates, Panda")
+    _errorbar(right, n, j["us_per_tick"], marker="o", label="blocks wired, fixed inputs (µs/tick)")
+    right.plot(n, j["slope_us_per_joint"] * n + j["intercept_us"], "-",
+               label=f"fit: {j['slope_us_per_joint']:.3g} µs/joint")
+    _errorbar(right, c["n"], c["us_per_step"], marker="s", label="closed loop without updates: msd, Panda (µs/step)")
+    right.set(xlabel="joints n", ylabel="µs per 1 ms tick", title="cost against the number of joints")
+    for ax in (left, right):
+        ax.set_ylim(bottom=0)
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def _report_diagram_cost(dc: dict) -> list:
+    rows = [[k, v["what"], f"{v['build_s']:.3g}", _spread(v["wall_s"]), _spread(v["realtime_factor_ratio"]),
+             _spread(v["us_per_step"])] for k, v in dc["variants"].items()]
+    ratios = [[k.removesuffix("_ratio").replace("_over_", " / "), _spread(dc[k])] for k in RATIOS]
+    return [f"## 1. Diagram cost on the Panda pick-and-place ({dc['simulated_s']:g} s simulated, "
+            f"{dc['time_step_s'] * 1e3:g} ms step, {dc['repeats']} repeats)",
+            f"PID gains: {dc['pid_gains_source']}. No loggers except in the last row. Build: build the diagram, "
+            "create the context and initialize, measured once.",
+            _table(["variant", "what", "build (s)", "wall (s)", "real-time factor", "µs per step"], rows),
+            _table(["ratio of wall times (per repeat)", "value"], ratios)]
+
+
+def _report_blocks(bc: dict) -> list:
+    rows = [[f"n = {n}", w, _spread(v["raw_us_per_tick"]), _spread(v["net_us_per_tick"]),
+             f"{v['raw_tick_fraction']:.3f}", f"{v['net_tick_fraction']:.3f}"]
+            for n in (1, 7) for w, v in bc[f"n{n}"].items()]
+    return [f"## 2. Per-tick cost of the blocks ({bc['ticks']} ticks per repeat after {bc['warmup_ticks']}, "
+            f"{bc['repeats']} repeats)",
+            "Fixed inputs; `none` is the empty diagram (the framework floor); net = raw − floor of the same repeat.",
+            _table(["joints", "block(s)", "raw µs/tick", "net µs/tick", "raw share of 1 ms", "net share of 1 ms"],
+                   rows)]
+
+
+def _report_memory(mem: dict) -> list:
+    g = mem["growth"]
+    return [f"## 3. Memory (peak RSS of a fresh process running (d), {mem['simulated_s']:g} s simulated)",
+            "Peak RSS is the child's VmHWM (`/proc/self/status`). Its `ru_maxrss` is not used: in a child "
+            "started from this process it begins at the parent's RSS, because Linux keeps the high-water "
+            "mark across `exec`. Logs held: the summed sizes of the arrays `simulate()` returns.",
+            _table(["child process", "peak RSS (MiB)", "logs held (MiB)"],
+                   [["import + build only (baseline)", f"{mem['baseline_rss_mib']:.0f}", "0"],
+                    ["full logging (every step)", f"{mem['full_log_rss_mib']:.0f}",
+                     f"{mem['full_log_bytes'] / MIB:.2f}"],
+                    [f"decimated logging ({mem['log_period_s']:g} s)", f"{mem['decimated_rss_mib']:.0f}",
+                     f"{mem['decimated_log_bytes'] / MIB:.2f}"]]),
+            _table(["decimated run (s simulated)", "peak RSS (MiB)", "logs held (MiB)"],
+                   [[f"{t:g}", f"{p:.0f}", f"{b / MIB:.2f}"]
+                    for t, p, b in zip(g["simulated_s"], g["peak_rss_mib"], g["log_bytes"])]),
+            f"With decimated logging, peak RSS grows by {g['rss_slope_mib_per_100s']:.2f} MiB per 100 s simulated; "
+            f"the logs it holds grow by {g['log_slope_mib_per_100s']:.2f} MiB per 100 s. At the end of a run "
+            "`simulate()` holds each log twice (the loggers' buffers, reserved up front, and the returned "
+            f"copies), so growth beyond the logs is {g['rss_slope_beyond_logs_mib_per_100s']:+.2f} MiB per 100 s."]
+
+
+def _report_growth(g: dict, figure: str) -> list:
+    d, j, c = g["duration"], g["joints"], g["closed_loop"]
+    return ["## 4. Growth", f"![wall time against duration, cost against joints]({figure})",
+            _table(["(d) simulated (s)", "wall (s)", "relative residual of the fit"],
+                   [[f"{t:g}", _spread(w), f"{e:.3f}"]
+                    for t, w, e in zip(d["simulated_s"], d["wall_s"], d["rel_residuals_ratio"])]),
+            f"Fit: wall = {d['slope_s_per_s']:.4g} s/s × simulated {d['intercept_s']:+.3g} s; "
+            f"max relative residual {d['max_rel_residual_ratio']:.3f}.",
+            _table(["joints n", "blocks wired, raw µs/tick"],
+                   [[n, _spread(u)] for n, u in zip(j["n"], j["us_per_tick"])]),
+            f"Fit: {j['slope_us_per_joint']:.3g} µs per joint {j['intercept_us']:+.3g} µs.",
+            "The blocks learn (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹); the closed-loop figures are AICs without updates.",
+            _table(["closed loop", "n", "µs per step"],
+                   [[s, n, _spread(u)] for s, n, u in zip(c["scenario"], c["n"], c["us_per_step"])])]
+
+
+def _report_sweep(sw: dict) -> list:
+    rows = [[sw[k]["workers"], _spread(sw[k]["wall_s"]), _spread(sw[k]["runs_per_min"])]
+            for k in ("one_worker", "all_cores")]
+    return [f"## 5. Sweep (Table I: {sw['runs']} runs of {sw['simulated_s']:g} s, {sw['repeats']} repeats, "
+            f"{sw['cores']} cores)",
+            "Wall time of `simulate_many`, including process start-up.",
+            _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}."]
+
+
+def _report_profile(pr: dict) -> list:
+    units = [[name, _spread(v)] for name, v in pr["unit_costs_us"].items()]
+    bp = pr["blocks_profile"]
+    top = [[f"`{row['function']}`", f"{row['calls_per_tick']:.3g}", f"{row['own_us_per_tick']:.3g}",
+            f"{row['cumulative_us_per_tick']:.3g}", f"{100 * row['own_share']:.1f} %"] for row in bp["top"]]
+    return ["## 6. Where the time goes",
+            "What one operation of a Python block costs on this machine (µs, median (min–max); the callback is "
+            "the tick cost of a diagram with one empty Python update minus the same diagram without it):",
+            _table(["operation", "µs"], units),
+            f"cProfile of the three wired blocks (n = 7, fixed inputs, {bp['ticks']} ticks). The profiler slows "
+            f"the run (here {bp['profiled_us_per_tick']:.0f} µs per tick), so read the shares, not the times. "
+            "Numpy's arithmetic operators do not appear as calls of their own: their cost is in the own time "
+            "of the function that uses them.",
+            _table(["function", "calls per tick", "own µs per tick", "cumulative µs per tick", "own share"], top)]
+
+
+def report_markdown(r: dict, figure: str) -> str:
+    m = r["machine"]
+    parts = ["# drake-aic benchmarks", f"Made with `{r['command']}` in {r['bench_wall_s']:.0f} s."]
+    if r["quick"]:
+        parts.append("**Quick run** (`--quick`): short runs and few repeats; the figures are indicative only.")
+    parts += [f"Machine: {m['cpu_model']}, {m['nproc']} cores, {m['platform']}; Python {m['python']}, "
+              f"numpy {m['numpy']}, Drake {m['drake']}; {m['date']}; load average at start "
+              + ", ".join(f"{x:.2f}" for x in m["load_average_at_start"]) + ".",
+              "Timed figures are the median (min–max) of repeats interleaved across the variants of an item; "
+              "only `Simulator.AdvanceTo` is timed."]
+    parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
+    parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
+    parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
+              + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
+    return "\n\n".join(parts) + "\n"
+
+
+# ---------------------------------------------------------------------------- entry point
+def measure(settings: Settings, quick: bool) -> dict:
+    r = {"quick": quick, "settings": asdict(settings), "machine": machine(), "phase_wall_s": {}}
+
+    def phase(name, measure_item):
+        print(f"bench: {name} ...", file=sys.stderr, flush=True)
+        start = time.perf_counter()
+        result = measure_item(settings)
+        r["phase_wall_s"][name] = time.perf_counter() - start
+        return result
+
+    r["diagram_cost"], by_duration, closed = phase("closed_loop", measure_closed_loop)
+    r["block_cost"], by_joints = phase("blocks", measure_blocks)
+    r["growth"] = {"duration": by_duration, "joints": by_joints, "closed_loop": closed}
+    r["memory"] = phase("memory", measure_memory)
+    r["sweep"] = phase("sweep", measure_sweep)
+    r["profile"] = phase("profile", measure_profile)
+    r["targets"] = evaluate_targets(r)
+    return r
+
+
+def main(out_dir=None, report=None, quick=False, check=False) -> int:
+    """Measures, writes ``out_dir/bench.json``, the report and growth.png beside it; prints the targets."""
+    typed = ["--quick"] * quick + ["--out", out_dir] * bool(out_dir) + ["--report", report] * bool(report)
+    command = shlex.join(["drake-aic", "bench", *typed] + ["--check"] * check)
+    out_dir = out_dir or DEFAULT_OUT
+    report = report or os.path.join(out_dir, "benchmarks.md")
+    start = time.perf_counter()
+    r = {"command": command, **measure(QUICK if quick else FULL, quick)}
+    r["bench_wall_s"] = time.perf_counter() - start
+    os.makedirs(out_dir, exist_ok=True)
+    os.makedirs(os.path.dirname(os.path.abspath(report)), exist_ok=True)
+    with open(os.path.join(out_dir, "bench.json"), "w") as f:
+        json.dump(r, f, indent=2)
+        f.write("\n")
+    figure = os.path.join(os.path.dirname(os.path.abspath(report)), "growth.png")
+    plot_growth(r, figure)
+    with open(report, "w") as f:
+        f.write(report_markdown(r, os.path.basename(figure)))
+    print(targets_table(r["targets"]))
+    if quick:
+        print("(quick run: the figures are indicative only)")
+    print(f"wrote {os.path.join(out_dir, 'bench.json')}, {report}, {figure} in {r['bench_wall_s']:.0f} s")
+    return 1 if check and not all(t["met"] for t in r["targets"].values()) else 0

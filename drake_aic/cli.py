@@ -86,7 +86,7 @@ def cmd_demo(args):
 def cmd_bench(args):
     from drake_aic.bench import main as bench_main
 
-    return bench_main(out=args.out, check=args.check)
+    return bench_main(out_dir=args.out, report=args.report, quick=args.quick, check=args.check)
 
 
 def build_parser():
@@ -118,9 +118,11 @@ def build_parser():
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
 
-    p = sub.add_parser("bench", help="speed and memory benchmark against the stated goals")
-    p.add_argument("--out", default=None, help="write the results as JSON here")
-    p.add_argument("--check", action="store_true", help="exit 1 if a goal is missed")
+    p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
+    p.add_argument("--quick", action="store_true", help="short runs, few repeats (indicative figures, under a minute)")
+    p.add_argument("--out", default=None, help="folder for bench.json (default out/bench)")
+    p.add_argument("--report", default=None, help="Markdown report; growth.png goes beside it (default OUT/benchmarks.md)")
+    p.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
     p.set_defaults(func=cmd_bench)
     return parser
 

@@ -37,14 +37,17 @@ class Run:
             f.write("\n")
 
 
-def collect(aic, context) -> dict:
-    """Logged arrays of a simulated diagram, keyed as in trajectory.npz."""
+def collect(aic, context, *, release: bool = False) -> dict:
+    """Logged arrays of a simulated diagram, keyed as in trajectory.npz. With ``release``
+    each logger's buffer is emptied once copied, so the logs are never held twice."""
     n = aic.scenario.num_joints
     data = {}
     for name, logger in aic.loggers.items():
-        log = logger.FindLog(context)
+        log = logger.FindMutableLog(context)
         data.setdefault("t", log.sample_times().copy())
         values = log.data().copy()
+        if release:
+            log.Clear()
         if name == "state":
             data["q"], data["v"] = values[:n], values[n:]
         elif name == "free_energy":
@@ -80,10 +83,14 @@ def simulate(scenario: Scenario) -> Run:
     """Builds the scenario's diagram, simulates ``duration`` seconds, returns the Run."""
     aic = build_diagram(scenario)
     context = aic.create_context()
+    # Room for every sample up front: a growing log would reallocate (and briefly double).
+    samples = scenario.num_steps // scenario.log_every + 2
+    for logger in aic.loggers.values():
+        logger.FindMutableLog(context).Reserve(samples)
     simulator = Simulator(aic.diagram, context)
     simulator.Initialize()
     simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
-    data = collect(aic, context)
+    data = collect(aic, context, release=True)
     return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
 
 

@@ -1,0 +1,178 @@
+"""``drake-aic bench --quick``: every figure is in bench.json with a plausible sign and unit,
+the report and its plot are written, and ``--check`` follows the targets. No timing
+thresholds: the figures are only checked for shape, sign and consistency."""
+
+import json
+import math
+import os
+
+import pytest
+
+from drake_aic import bench
+from drake_aic.cli import main
+
+VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_logged")
+RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "logged_over_d_ratio")
+TARGETS = ("d_over_b_ratio", "blocks_n7_us_per_tick", "wall_linearity_max_rel_residual_ratio",
+           "decimated_rss_slope_mib_per_100s", "sweep_speedup_ratio")
+MACHINE = ("nproc", "platform", "cpu_model", "python", "numpy", "drake", "date")
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("bench")
+    rc = main(["bench", "--quick", "--out", str(out), "--check"])
+    with open(out / "bench.json") as f:
+        return {"rc": rc, "out": out, "r": json.load(f)}
+
+
+def get(d: dict, path: str):
+    """d["a"]["b"] for path "a.b"; a missing key fails with the whole path."""
+    for key in path.split("."):
+        assert isinstance(d, dict) and key in d, f"bench.json has no {path}"
+        d = d[key]
+    return d
+
+
+def positive_spread(s: dict, what: str) -> None:
+    """A timed figure: median, min, max > 0, min ≤ median ≤ max, at least 2 repeats."""
+    assert 0 < s["min"] <= s["median"] <= s["max"] < math.inf, what
+    assert len(s["values"]) >= 2, what
+
+
+def test_get_fails_on_a_missing_key():
+    with pytest.raises(AssertionError, match="no a.c"):
+        get({"a": {"b": 1}}, "a.c")
+
+
+def test_quick_run_is_marked_and_describes_the_machine(quick):
+    r = quick["r"]
+    assert r["quick"] is True and "--quick" in r["command"]
+    for key in MACHINE:
+        assert get(r, f"machine.{key}"), key
+    assert r["machine"]["nproc"] == os.cpu_count()
+    assert r["bench_wall_s"] > 0
+
+
+def test_diagram_cost(quick):
+    cost = get(quick["r"], "diagram_cost")
+    assert cost["simulated_s"] > 0 and cost["time_step_s"] == pytest.approx(1e-3)
+    assert cost["pid_gains_source"]
+    for name in VARIANTS:
+        v = get(cost, f"variants.{name}")
+        assert v["build_s"] > 0
+        for figure in ("wall_s", "realtime_factor_ratio", "us_per_step"):
+            positive_spread(v[figure], f"{name}.{figure}")
+        assert v["realtime_factor_ratio"]["max"] == pytest.approx(cost["simulated_s"] / v["wall_s"]["min"], rel=1e-9)
+    assert cost["variants"]["d_aic_learning_logged"]["loggers"] is True
+    assert not any(cost["variants"][name]["loggers"] for name in VARIANTS[:-1])
+    for name in RATIOS:
+        positive_spread(get(cost, name), name)
+
+
+def test_block_cost(quick):
+    cost = get(quick["r"], "block_cost")
+    assert cost["ticks"] > 0 and cost["tick_us"] == pytest.approx(1000)
+    for n in (1, 7):
+        for block in bench.BLOCKS:
+            b = get(cost, f"n{n}.{block}")
+            positive_spread(b["raw_us_per_tick"], f"n{n}.{block}")
+            assert 0 < b["raw_tick_fraction"] <= 1
+            assert b["net_tick_fraction"] <= b["raw_tick_fraction"]
+            assert b["net_us_per_tick"]["median"] < b["raw_us_per_tick"]["max"]
+        assert get(cost, f"n{n}.none.net_us_per_tick.median") == 0
+
+
+def test_memory(quick):
+    mem = get(quick["r"], "memory")
+    for key in ("baseline_rss_mib", "full_log_rss_mib", "decimated_rss_mib"):
+        assert 50 < mem[key] < 24 * 1024, key
+    assert mem["full_log_bytes"] > mem["decimated_log_bytes"] > 0
+    growth = mem["growth"]
+    t = growth["simulated_s"]
+    assert len(t) == 3 and t == sorted(t) and len(set(t)) == 3
+    assert all(50 < p < 24 * 1024 for p in growth["peak_rss_mib"])
+    assert growth["log_bytes"] == sorted(growth["log_bytes"]) and growth["log_bytes"][0] > 0
+    assert math.isfinite(growth["rss_slope_mib_per_100s"]) and growth["log_slope_mib_per_100s"] > 0
+    beyond = growth["rss_slope_mib_per_100s"] - 2 * growth["log_slope_mib_per_100s"]
+    assert growth["rss_slope_beyond_logs_mib_per_100s"] == pytest.approx(beyond)
+
+
+def test_profile(quick):
+    profile = get(quick["r"], "profile")
+    units = profile["unit_costs_us"]
+    assert len(units) >= 5 and any("callback" in name for name in units)
+    for name, cost in units.items():
+        positive_spread(cost, name)
+        assert cost["median"] < 1000, name  # µs, well under one tick
+    blocks = profile["blocks_profile"]
+    assert blocks["ticks"] > 0 and blocks["profiled_us_per_tick"] > 0
+    top = blocks["top"]
+    assert 5 <= len(top) <= 15
+    own = [row["own_us_per_tick"] for row in top]
+    assert own == sorted(own, reverse=True) and own[-1] >= 0
+    assert 0 < sum(row["own_share"] for row in top) <= 1 + 1e-9
+    # Each block's update runs once per tick.
+    updates = {row["function"].split(":")[0]: row["calls_per_tick"] for row in top if "_update" in row["function"]}
+    assert updates and all(calls == pytest.approx(1.0) for calls in updates.values()), updates
+
+
+def test_growth(quick):
+    g = get(quick["r"], "growth")
+    d = g["duration"]
+    assert len(d["simulated_s"]) == 3 and d["simulated_s"] == sorted(d["simulated_s"])
+    assert quick["r"]["diagram_cost"]["simulated_s"] in d["simulated_s"]
+    for w in d["wall_s"]:
+        positive_spread(w, "growth.duration.wall_s")
+    assert d["slope_s_per_s"] > 0 and math.isfinite(d["intercept_s"])
+    assert 0 <= d["max_rel_residual_ratio"] == max(d["rel_residuals_ratio"])
+    j = g["joints"]
+    assert j["n"] == [1, 7, 21, 63]
+    for u in j["us_per_tick"]:
+        positive_spread(u, "growth.joints.us_per_tick")
+    assert math.isfinite(j["slope_us_per_joint"]) and math.isfinite(j["intercept_us"])
+    c = g["closed_loop"]
+    assert c["n"] == [1, 7] and len(c["us_per_step"]) == 2
+    for u in c["us_per_step"]:
+        positive_spread(u, "growth.closed_loop.us_per_step")
+
+
+def test_sweep(quick):
+    sweep = get(quick["r"], "sweep")
+    assert sweep["runs"] >= 2 and sweep["cores"] == os.cpu_count()
+    assert sweep["one_worker"]["workers"] == 1 and sweep["all_cores"]["workers"] == os.cpu_count()
+    for key in ("one_worker", "all_cores"):
+        positive_spread(sweep[key]["wall_s"], f"sweep.{key}.wall_s")
+        positive_spread(sweep[key]["runs_per_min"], f"sweep.{key}.runs_per_min")
+    positive_spread(sweep["speedup_ratio"], "sweep.speedup_ratio")
+
+
+def test_targets_and_check_exit_code(quick):
+    targets = get(quick["r"], "targets")
+    assert set(targets) == set(TARGETS)
+    for name, t in targets.items():
+        assert {"goal", "measured", "met", "margin"} <= set(t), name
+        assert isinstance(t["met"], bool) and math.isfinite(t["measured"])
+        assert t["met"] == (t["margin"] >= 0), name
+    assert quick["rc"] == (0 if all(t["met"] for t in targets.values()) else 1)
+
+
+def test_missed_target_is_reported_as_missed(quick):
+    r = json.loads(json.dumps(quick["r"]))
+    r["diagram_cost"]["d_over_b_ratio"]["median"] = 2.5
+    r["sweep"]["speedup_ratio"]["median"] = 0.5
+    targets = bench.evaluate_targets(r)
+    assert not targets["d_over_b_ratio"]["met"] and not targets["sweep_speedup_ratio"]["met"]
+    r["diagram_cost"]["d_over_b_ratio"]["median"] = 1.5
+    assert bench.evaluate_targets(r)["d_over_b_ratio"]["met"]
+
+
+def test_report_and_plot(quick):
+    out = quick["out"]
+    report = (out / "benchmarks.md").read_text()
+    assert report.startswith("# ") and "--quick" in report and "indicative only" in report
+    for name in TARGETS:
+        assert name in report, name
+    assert "](growth.png)" in report and "## 6. Where the time goes" in report
+    with open(out / "growth.png", "rb") as f:
+        assert f.read(8) == b"\x89PNG\r\n\x1a\n"
