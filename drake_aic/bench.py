@@ -54,11 +54,12 @@ H = 1e-3  # s, the control period of every benchmark
 DEFAULT_OUT = os.path.join("out", "bench")
 LOG_PERIOD = 0.01  # s, the decimated logging of item 3
 MIB = 2.0**20
-BLOCKS = ("none", "estimator", "controller", "learner", "all")
+BLOCKS = ("none", "estimator", "controller", "learner", "all", "fused")
 JOINTS = (1, 7, 21, 63)
 # The block that produces each signal a block reads, as wired in add_active_inference.
 PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_precision": "learner",
             "tau_inverse": "learner", "actuation": "controller"}
+SWEEP_KEEP = ("t", "q", "target")  # the arrays each sweep run brings back
 PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
 # Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
@@ -248,6 +249,59 @@ def _make_block(name: str, n: int):
                                  kappa_sigma=1.0, kappa_tau=0.01)
 
 
+class FusedReference(LeafSystem):
+    """Not part of the library: estimator, controller and learner fused into one float-only
+    block with constant parameters, to measure what the three-block shape costs. Same math
+    (drake_aic.free_energy), same timing: every update reads the step-k values; the
+    actuation output is the action after the step-k update."""
+
+    def __init__(self, n: int, *, kappa_mu=11.67, kappa_a=200.0, kappa_sigma=1.0, kappa_tau=0.01,
+                 sigma_mu_inv=1.0, sigma_mu_prime_inv=1.0, precision_min=0.01, precision_max=np.inf,
+                 tau_inv_min=0.5):
+        super().__init__()
+        self._n, self._k = n, dict(mu=kappa_mu, a=kappa_a, sigma=kappa_sigma, tau=kappa_tau)
+        self._p_mu, self._p_mu_prime = np.full(n, sigma_mu_inv), np.full(n, sigma_mu_prime_inv)
+        self._bounds = (np.full(2 * n, precision_min), np.full(2 * n, precision_max), np.full(n, tau_inv_min))
+        self._limit = np.full(n, np.inf)  # the controller's default action_limit
+        self._obs = self.DeclareVectorInputPort("observation", 2 * n)
+        self._target = self.DeclareVectorInputPort("target", n)
+        # One state group: [μ; μ'; μ''; a; Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] (7n), the initial values of block_diagram's blocks.
+        self.DeclareDiscreteState(np.concatenate([np.zeros(4 * n), np.ones(3 * n)]))
+        self.DeclareVectorOutputPort("actuation", n, self._calc_actuation, prerequisites_of_calc={
+            self.xd_ticket(), self._obs.ticket()})
+        self.DeclarePeriodicDiscreteUpdateEvent(H, 0.0, self._update)
+
+    def _split(self, context):
+        n = self._n
+        x = context.get_discrete_state(0).CopyToVector()
+        belief = fe.Belief.from_vector(x, n)
+        return x, belief, x[3 * n : 4 * n], fe.Precisions(x[4 * n : 5 * n], x[5 * n : 6 * n], self._p_mu,
+                                                          self._p_mu_prime), x[6 * n :]
+
+    def _action(self, a, errors, precisions):
+        a_new = a + H * fe.action_rate(errors, precisions, self._k["a"])
+        return np.minimum(np.maximum(a_new, -self._limit), self._limit)
+
+    def _calc_actuation(self, context, output):
+        n = self._n
+        _, belief, a, precisions, _ = self._split(context)
+        obs = self._obs.Eval(context)
+        output.SetFromVector(self._action(a, fe.sensory_prediction_errors(obs[:n], obs[n:], belief), precisions))
+
+    def _update(self, context, discrete_state):
+        n, k = self._n, self._k
+        x, belief, a, precisions, tau_inv = self._split(context)
+        obs, mu_d = self._obs.Eval(context), self._target.Eval(context)
+        errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, tau_inv)
+        new_belief = x[: 3 * n] + H * np.concatenate(fe.belief_rate(errors, precisions, belief, tau_inv, k["mu"]))
+        lo, hi, tau_lo = self._bounds
+        new_p = np.minimum(np.maximum(x[4 * n : 6 * n] + H * np.concatenate(
+            fe.sensory_precision_rate(errors, precisions, k["sigma"])), lo), hi)
+        new_tau = np.maximum(tau_inv + H * fe.tau_inv_rate(errors, precisions, belief, mu_d, k["tau"]), tau_lo)
+        discrete_state.get_mutable_vector(0).SetFromVector(
+            np.concatenate([new_belief, self._action(a, errors, precisions), new_p, new_tau]))
+
+
 def block_diagram(n: int, which: str):
     """The block(s) ``which`` with fixed inputs; each output the loop would consume ends in a ZOH."""
     builder = DiagramBuilder()
@@ -258,6 +312,12 @@ def block_diagram(n: int, which: str):
     def fixed(name):
         return builder.AddSystem(ConstantVectorSource(_fixed_value(name, n))).get_output_port()
 
+    if which == "fused":
+        block = builder.AddSystem(FusedReference(n))
+        for name in ("observation", "target"):
+            builder.Connect(fixed(name), block.GetInputPort(name))
+        hold(block.GetOutputPort("actuation"))
+        return builder.Build()
     names = {"all": ("estimator", "controller", "learner"), "none": ()}.get(which, (which,))
     blocks = {name: builder.AddSystem(_make_block(name, n)) for name in names}
     for block in blocks.values():
@@ -296,6 +356,9 @@ def measure_blocks(settings: Settings) -> tuple:
         cost.setdefault(f"n{n}", {})[which] = {"raw_us_per_tick": raw, "net_us_per_tick": net,
                                                "raw_tick_fraction": raw["median"] / tick_us,
                                                "net_tick_fraction": net["median"] / tick_us}
+    # The price of the shape: three blocks over the fused reference, per repeat.
+    cost["three_blocks_over_fused_ratio"] = {f"n{n}": _stats(np.divide(us[(n, "all")], us[(n, "fused")]))
+                                             for n in (1, 7)}
     wired = [cost[f"n{n}"]["all"]["raw_us_per_tick"] for n in JOINTS]
     slope, intercept, _ = _fit(JOINTS, [w["median"] for w in wired])
     return cost, {"n": list(JOINTS), "us_per_tick": wired, "slope_us_per_joint": slope, "intercept_us": intercept}
@@ -366,7 +429,8 @@ def measure_sweep(settings: Settings) -> dict:
 
     scenarios = table_i_scenarios(settings.sweep_duration_s, settings.sweep_runs)
     cores = os.cpu_count() or 1
-    trials = {k: lambda k=k: _timed(simulate_many, scenarios, max_workers=k) for k in (1, cores)}
+    # Like `reproduce`, bring back only what Table I's metrics need (the summaries come whole).
+    trials = {k: lambda k=k: _timed(simulate_many, scenarios, max_workers=k, keep=SWEEP_KEEP) for k in (1, cores)}
     times = _interleaved(trials, settings.sweep_repeats)
 
     def figures(k):
@@ -544,14 +608,21 @@ def _report_diagram_cost(dc: dict) -> list:
 
 
 def _report_blocks(bc: dict) -> list:
-    rows = [[f"n = {n}", w, _spread(v["raw_us_per_tick"]), _spread(v["net_us_per_tick"]),
+    label = {"all": "all three, wired", "fused": "fused reference (not the library)"}
+    rows = [[f"n = {n}", label.get(w, w), _spread(v["raw_us_per_tick"]), _spread(v["net_us_per_tick"]),
              f"{v['raw_tick_fraction']:.3f}", f"{v['net_tick_fraction']:.3f}"]
             for n in (1, 7) for w, v in bc[f"n{n}"].items()]
+    ratio = bc["three_blocks_over_fused_ratio"]
     return [f"## 2. Per-tick cost of the blocks ({bc['ticks']} ticks per repeat after {bc['warmup_ticks']}, "
             f"{bc['repeats']} repeats)",
             "Fixed inputs; `none` is the empty diagram (the framework floor); net = raw − floor of the same repeat.",
             _table(["joints", "block(s)", "raw µs/tick", "net µs/tick", "raw share of 1 ms", "net share of 1 ms"],
-                   rows)]
+                   rows),
+            "The fused reference is the estimator, controller and learner (learning both) as one float-only "
+            "block with constant parameters and one state vector, calling the same `free_energy` functions "
+            "(`bench.FusedReference`; a test checks it steps exactly like the three blocks). It measures the "
+            f"price of the three-block shape: the three blocks cost {_spread(ratio['n7'])} times the fused "
+            f"block at n = 7 ({_spread(ratio['n1'])} at n = 1)."]
 
 
 def _report_memory(mem: dict) -> list:
@@ -596,7 +667,8 @@ def _report_sweep(sw: dict) -> list:
             for k in ("one_worker", "all_cores")]
     return [f"## 5. Sweep (Table I: {sw['runs']} runs of {sw['simulated_s']:g} s, {sw['repeats']} repeats, "
             f"{sw['cores']} cores)",
-            "Wall time of `simulate_many`, including process start-up.",
+            f"Wall time of `simulate_many(..., keep={SWEEP_KEEP})`, including process start-up: each run "
+            "brings back its summary and the arrays Table I's metrics need, as `reproduce` does.",
             _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}."]
 
 

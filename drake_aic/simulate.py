@@ -94,15 +94,26 @@ def simulate(scenario: Scenario) -> Run:
     return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
 
 
-def simulate_many(scenarios, max_workers: int | None = None) -> list[Run]:
+def _simulate_keeping(scenario: Scenario, keep) -> Run:
+    run = simulate(scenario)
+    if keep is not None:
+        run.data = {name: run.data[name] for name in keep}
+    return run
+
+
+def simulate_many(scenarios, max_workers: int | None = None, *, keep=None) -> list[Run]:
     """simulate() over many scenarios, in parallel worker processes ('spawn' start, one
-    Drake per process); results come back in the order given."""
+    Drake per process); results come back in the order given. ``keep`` names the arrays
+    each Run brings back (default: all of them); a sweep that needs only some of them
+    saves moving every log between processes. Summaries are always complete."""
     scenarios = list(scenarios)
+    keep = None if keep is None else tuple(keep)
     workers = max_workers or min(len(scenarios), os.cpu_count() or 1)
     if workers <= 1 or len(scenarios) <= 1:
-        return [simulate(s) for s in scenarios]
+        return [_simulate_keeping(s, keep) for s in scenarios]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
+    from functools import partial
 
     with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(simulate, scenarios))
+        return list(pool.map(partial(_simulate_keeping, keep=keep), scenarios))

@@ -6,7 +6,9 @@ import json
 import math
 import os
 
+import numpy as np
 import pytest
+from pydrake.systems.analysis import Simulator
 
 from drake_aic import bench
 from drake_aic.cli import main
@@ -81,6 +83,7 @@ def test_block_cost(quick):
             assert b["net_tick_fraction"] <= b["raw_tick_fraction"]
             assert b["net_us_per_tick"]["median"] < b["raw_us_per_tick"]["max"]
         assert get(cost, f"n{n}.none.net_us_per_tick.median") == 0
+        positive_spread(get(cost, f"three_blocks_over_fused_ratio.n{n}"), f"three blocks / fused, n = {n}")
 
 
 def test_memory(quick):
@@ -176,3 +179,27 @@ def test_report_and_plot(quick):
     assert "](growth.png)" in report and "## 6. Where the time goes" in report
     with open(out / "growth.png", "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
+
+
+def _block_states(which: str, n: int, ticks: int) -> np.ndarray:
+    """[μ; μ'; μ''; a; Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after ``ticks`` ticks of bench.block_diagram(n, which)."""
+    simulator = Simulator(bench.block_diagram(n, which))
+    simulator.Initialize()
+    simulator.AdvanceTo(ticks * bench.H)
+    root = simulator.get_context()
+    if which == "fused":
+        (block,) = [s for s in simulator.get_system().GetSystems() if isinstance(s, bench.FusedReference)]
+        return block.GetMyContextFromRoot(root).get_discrete_state(0).CopyToVector()
+    by_type = {type(s).__name__.split("_")[0]: s for s in simulator.get_system().GetSystems()}
+    groups = [("FreeEnergyEstimator", 0), ("ActiveInferenceController", 0), ("HyperparameterLearner", 0),
+              ("HyperparameterLearner", 1)]
+    return np.concatenate([by_type[name].GetMyContextFromRoot(root).get_discrete_state(i).CopyToVector()
+                           for name, i in groups])
+
+
+def test_fused_reference_steps_exactly_like_the_three_blocks():
+    n, ticks = 3, 300
+    three, fused = _block_states("all", n, ticks), _block_states("fused", n, ticks)
+    initial = np.concatenate([np.zeros(4 * n), np.ones(3 * n)])
+    assert np.all(np.abs(three - initial) > 1e-6)  # every state moved: belief, action, precisions, τ⁻¹
+    np.testing.assert_allclose(fused, three, rtol=1e-12, atol=1e-15)

@@ -15,7 +15,7 @@ import pytest
 
 from drake_aic.config import load_scenario
 from drake_aic.diagram import build_diagram
-from drake_aic.simulate import simulate
+from drake_aic.simulate import simulate, simulate_many
 
 
 @pytest.fixture(scope="module")
@@ -273,3 +273,14 @@ def test_controller_none_applies_zero_torque_and_adds_no_blocks():
     np.testing.assert_array_equal(run.data["actuation"], 0.0)
     # The free mass-spring-damper oscillates about x = 0 from x(0) = 0.5.
     assert run.data["q"][0].min() < 0.0 < run.data["q"][0].max()
+
+
+def test_simulate_many_keeps_only_the_named_arrays_and_full_summaries():
+    scenarios = [load_scenario("msd", ["duration=0.3", f"tau_inv={t}"]) for t in (1, 2)]
+    serial = simulate_many(scenarios, max_workers=1)
+    parallel = simulate_many(scenarios, max_workers=2, keep=("t", "q"))
+    for full, kept in zip(serial, parallel):
+        assert set(kept.data) == {"t", "q"}
+        np.testing.assert_array_equal(kept.data["q"], full.data["q"])
+        assert kept.summary == full.summary
+    assert serial[0].summary["mae"] != serial[1].summary["mae"]  # the order is kept
