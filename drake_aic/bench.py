@@ -64,7 +64,7 @@ PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
 # Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
           "d_over_a_ratio": ("d_aic_learning", "a_none"),
-          "logged_over_d_ratio": ("d_aic_learning_logged", "d_aic_learning")}
+          "logged_over_d_ratio": ("d_aic_learning_logged", "d_aic_learning")}  # measured at equal length
 
 
 @dataclass(frozen=True)
@@ -92,11 +92,14 @@ def _stats(values) -> dict:
 
 
 def _interleaved(trials: dict, repeats: int) -> dict:
-    """{name: [result of each round]}: every trial is called once per round."""
+    """{name: [result of each round]}: every trial is called once per round, in the given
+    order on even rounds and in reverse on odd ones (a slow drift of the machine's speed
+    then biases no variant)."""
     results = {name: [] for name in trials}
-    for _ in range(repeats):
-        for name, trial in trials.items():
-            results[name].append(trial())
+    for round_ in range(repeats):
+        names = list(trials) if round_ % 2 == 0 else list(reversed(trials))
+        for name in names:
+            results[name].append(trials[name]())
     return results
 
 
@@ -138,8 +141,9 @@ def pid_overrides() -> tuple:
         return PID_FALLBACK, "fallback kp = 10, ki = 3, kd = 5 (no tuned gains found)"
 
 
-def panda_variants(duration: float, pid: list) -> dict:
-    """Item 1: {name: (what, scenario, loggers)}."""
+def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
+    """Item 1: {name: (what, scenario, loggers)}; the logged run is ``logged_duration`` long
+    (the shortest growth run, so logging's cost costs the benchmark little time)."""
     from drake_aic.experiments.panda import demo_scenario
 
     d = demo_scenario().replace(duration=duration)
@@ -150,7 +154,8 @@ def panda_variants(duration: float, pid: list) -> dict:
                         load_scenario("panda", pid).replace(duration=duration), False),
         "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
         "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
-        "d_aic_learning_logged": ("(d) with every port logged at every step", d, True),
+        "d_aic_learning_logged": (f"(d) with every port logged at every step ({logged_duration:g} s simulated)",
+                                  d.replace(duration=logged_duration), True),
     }
 
 
@@ -192,18 +197,20 @@ def _closed_loop_trial(scenario, loggers: bool):
 
 
 def _closed_loop_figures(scenario, seconds) -> dict:
-    return {"wall_s": _stats(seconds), "realtime_factor_ratio": _stats([scenario.duration / t for t in seconds]),
+    return {"simulated_s": scenario.duration, "wall_s": _stats(seconds), "realtime_factor_ratio": _stats([scenario.duration / t for t in seconds]),
             "us_per_step": _stats([1e6 * t / scenario.num_steps for t in seconds])}
 
 
 def measure_closed_loop(settings: Settings) -> tuple:
     """Item 1, and item 4's duration growth and closed-loop n, interleaved in one set of rounds."""
     pid, pid_source = pid_overrides()
-    variants = panda_variants(settings.duration_s, pid)
+    shortest = min(settings.growth_durations_s)
+    variants = panda_variants(settings.duration_s, pid, shortest)
     runs = {name: (s, logged) for name, (_, s, logged) in variants.items()}
     d = runs["d_aic_learning"][0]
     growth = {t: "d_aic_learning" if t == settings.duration_s else f"d_{t:g}s"
               for t in sorted(settings.growth_durations_s)}
+    ratios = dict(RATIOS, logged_over_d_ratio=("d_aic_learning_logged", growth[shortest]))
     runs |= {name: (d.replace(duration=t), False) for t, name in growth.items() if name not in runs}
     runs["msd_aic"] = (load_scenario("msd").replace(duration=settings.msd_duration_s), False)
     builds = {name: _build_once(*run) for name, run in runs.items()}
@@ -214,7 +221,7 @@ def measure_closed_loop(settings: Settings) -> tuple:
     for name, (what, s, logged) in variants.items():
         cost["variants"][name] = {"what": what, "loggers": logged, "build_s": builds[name],
                                   **_closed_loop_figures(s, times[name])}
-    for key, (num, den) in RATIOS.items():
+    for key, (num, den) in ratios.items():
         cost[key] = _stats(np.divide(times[num], times[den]))
 
     walls = [times[name] for name in growth.values()]
@@ -604,7 +611,8 @@ def _report_diagram_cost(dc: dict) -> list:
             f"PID gains: {dc['pid_gains_source']}. No loggers except in the last row. Build: build the diagram, "
             "create the context and initialize, measured once.",
             _table(["variant", "what", "build (s)", "wall (s)", "real-time factor", "µs per step"], rows),
-            _table(["ratio of wall times (per repeat)", "value"], ratios)]
+            _table(["ratio of wall times (per repeat)", "value"], ratios),
+            "logged / d compares the logged run with (d) of the same simulated length."]
 
 
 def _report_blocks(bc: dict) -> list:

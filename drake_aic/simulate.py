@@ -102,18 +102,43 @@ def _simulate_keeping(scenario: Scenario, keep) -> Run:
 
 
 def simulate_many(scenarios, max_workers: int | None = None, *, keep=None) -> list[Run]:
-    """simulate() over many scenarios, in parallel worker processes ('spawn' start, one
-    Drake per process); results come back in the order given. ``keep`` names the arrays
-    each Run brings back (default: all of them); a sweep that needs only some of them
-    saves moving every log between processes. Summaries are always complete."""
-    scenarios = list(scenarios)
-    keep = None if keep is None else tuple(keep)
-    workers = max_workers or min(len(scenarios), os.cpu_count() or 1)
-    if workers <= 1 or len(scenarios) <= 1:
-        return [_simulate_keeping(s, keep) for s in scenarios]
-    import multiprocessing
-    from concurrent.futures import ProcessPoolExecutor
+    """simulate() over many scenarios on ``max_workers`` lanes (default: one per core).
+
+    This process is one lane (a thread that simulates here) and every other lane is a
+    worker process ('spawn' start, one Drake per process), so the first runs start at
+    once instead of waiting for workers to import Drake. Each lane takes the next
+    scenario as soon as it finishes one; results come back in the order given.
+    ``keep`` names the arrays each Run brings back (default: all of them); a sweep that
+    needs only some of them saves moving every log between processes. Summaries are
+    always complete.
+    """
     from functools import partial
 
-    with ProcessPoolExecutor(max_workers=workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(partial(_simulate_keeping, keep=keep), scenarios))
+    scenarios = list(scenarios)
+    run_one = partial(_simulate_keeping, keep=None if keep is None else tuple(keep))
+    lanes = min(max_workers or os.cpu_count() or 1, len(scenarios))
+    if lanes <= 1:
+        return [run_one(s) for s in scenarios]
+    import multiprocessing
+    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
+
+    results = [None] * len(scenarios)
+    todo = iter(enumerate(scenarios))
+    running = {}  # future -> (index, the executor it ran on)
+    spawn = multiprocessing.get_context("spawn")
+    with ThreadPoolExecutor(1) as here, ProcessPoolExecutor(lanes - 1, mp_context=spawn) as workers:
+
+        def start(executor):
+            job = next(todo, None)
+            if job is not None:
+                running[executor.submit(run_one, job[1])] = (job[0], executor)
+
+        for executor in [here] + [workers] * (lanes - 1):
+            start(executor)
+        while running:
+            finished, _ = wait(running, return_when=FIRST_COMPLETED)
+            for future in finished:
+                index, executor = running.pop(future)
+                results[index] = future.result()
+                start(executor)
+    return results

@@ -65,7 +65,8 @@ def test_diagram_cost(quick):
         assert v["build_s"] > 0
         for figure in ("wall_s", "realtime_factor_ratio", "us_per_step"):
             positive_spread(v[figure], f"{name}.{figure}")
-        assert v["realtime_factor_ratio"]["max"] == pytest.approx(cost["simulated_s"] / v["wall_s"]["min"], rel=1e-9)
+        assert 0 < v["simulated_s"] <= cost["simulated_s"]
+        assert v["realtime_factor_ratio"]["max"] == pytest.approx(v["simulated_s"] / v["wall_s"]["min"], rel=1e-9)
     assert cost["variants"]["d_aic_learning_logged"]["loggers"] is True
     assert not any(cost["variants"][name]["loggers"] for name in VARIANTS[:-1])
     for name in RATIOS:
