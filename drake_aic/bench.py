@@ -735,7 +735,7 @@ def measure(settings: Settings, quick: bool) -> dict:
 
 
 def main(out_dir=None, report=None, quick=False, check=False) -> int:
-    """Measures, writes ``out_dir/bench.json``, the report and growth.png beside it; prints the targets."""
+    """Measures, writes ``out_dir/bench.json`` and ``out_dir/growth.png`` and the report; prints the targets."""
     typed = ["--quick"] * quick + ["--out", out_dir] * bool(out_dir) + ["--report", report] * bool(report)
     command = shlex.join(["drake-aic", "bench", *typed] + ["--check"] * check)
     out_dir = out_dir or DEFAULT_OUT
@@ -748,10 +748,10 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     with open(os.path.join(out_dir, "bench.json"), "w") as f:
         json.dump(r, f, indent=2)
         f.write("\n")
-    figure = os.path.join(os.path.dirname(os.path.abspath(report)), "growth.png")
+    figure = os.path.join(out_dir, "growth.png")
     plot_growth(r, figure)
     with open(report, "w") as f:
-        f.write(report_markdown(r, os.path.basename(figure)))
+        f.write(report_markdown(r, os.path.relpath(figure, os.path.dirname(os.path.abspath(report)))))
     print(targets_table(r["targets"]))
     if quick:
         print("(quick run: the figures are indicative only)")

@@ -121,7 +121,7 @@ def build_parser():
     p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
     p.add_argument("--quick", action="store_true", help="short runs, few repeats (indicative figures, under a minute)")
     p.add_argument("--out", default=None, help="folder for bench.json (default out/bench)")
-    p.add_argument("--report", default=None, help="Markdown report; growth.png goes beside it (default OUT/benchmarks.md)")
+    p.add_argument("--report", default=None, help="Markdown report (default OUT/benchmarks.md); its plot is OUT/growth.png")
     p.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
     p.set_defaults(func=cmd_bench)
     return parser
