@@ -5,7 +5,9 @@ on a noisy machine, not the absolute times. Each timed figure is the median of t
 repeats, reported with its spread (min, max); the repeats are interleaved across the
 variants of an item (a, b, c, a, b, c, ...) so machine noise hits every variant alike.
 Closed-loop runs time only ``Simulator.AdvanceTo``: the diagram, its context and
-``Simulator.Initialize()`` are built outside the timer (the build time is reported once).
+``Simulator.Initialize()`` are built outside the timer (the build time is reported once),
+and the runs of one repeat take turns 1 s of simulated time at a time, so that the
+ratios between variants hold even while the machine's speed drifts.
 
 1. Diagram cost on the Panda pick-and-place (``loggers=False``): (a) plant + gravity
    compensation with zero controller torque, (b) the same with Drake's C++
@@ -51,6 +53,7 @@ from drake_aic import free_energy as fe
 from drake_aic.config import load_scenario
 
 H = 1e-3  # s, the control period of every benchmark
+SLICE_S = 1.0  # s of simulated time per slice when closed-loop runs take turns
 DEFAULT_OUT = os.path.join("out", "bench")
 LOG_PERIOD = 0.01  # s, the decimated logging of item 3
 MIB = 2.0**20
@@ -81,7 +84,9 @@ class Settings:
     sweep_repeats: int
 
 
-FULL = Settings(5, 30.0, (10.0, 30.0, 100.0), 10.0, 3000, 100, (10.0, 30.0, 100.0), 30.0, 6, 5)
+# The sweep alone takes 1.5–2 min per repeat here (6 + 6 runs of 30 s); 3 of them keep the full
+# run within 15 minutes, every other figure has 5.
+FULL = Settings(5, 30.0, (10.0, 30.0, 100.0), 10.0, 3000, 100, (10.0, 30.0, 100.0), 30.0, 6, 3)
 QUICK = Settings(2, 2.0, (1.0, 2.0, 4.0), 2.0, 1000, 100, (1.0, 2.0, 4.0), 1.0, 2, 2)
 
 
@@ -188,12 +193,30 @@ def _build_once(scenario, loggers: bool) -> float:
     return build
 
 
-def _closed_loop_trial(scenario, loggers: bool):
-    def trial():
-        simulator = _initialized(scenario, loggers)
-        return _timed(simulator.AdvanceTo, scenario.num_steps * scenario.time_step)
+def _time_sliced(runs: dict, repeats: int, slice_s: float) -> dict:
+    """{name: [wall seconds of each repeat]} of ``runs`` ({name: (scenario, loggers)}).
 
-    return trial
+    Each repeat builds every run's simulator, then advances them in turn by ``slice_s`` of
+    simulated time (in the given order on even repeats, reversed on odd ones) until each
+    has reached its duration, and sums each run's slices. A change in the machine's speed
+    then hits every variant alike, to within one slice, which whole-run interleaving on a
+    noisy machine does not give.
+    """
+    results = {name: [] for name in runs}
+    for repeat in range(repeats):
+        ends = {name: s.num_steps * s.time_step for name, (s, _) in runs.items()}
+        simulators = {name: _initialized(s, logged) for name, (s, logged) in runs.items()}
+        spent = dict.fromkeys(runs, 0.0)
+        order = list(runs) if repeat % 2 == 0 else list(reversed(runs))
+        k = 0
+        while any(simulators[name].get_context().get_time() < ends[name] for name in order):
+            k += 1
+            for name in order:
+                if simulators[name].get_context().get_time() < ends[name]:
+                    spent[name] += _timed(simulators[name].AdvanceTo, min(k * slice_s, ends[name]))
+        for name in runs:
+            results[name].append(spent[name])
+    return results
 
 
 def _closed_loop_figures(scenario, seconds) -> dict:
@@ -214,7 +237,7 @@ def measure_closed_loop(settings: Settings) -> tuple:
     runs |= {name: (d.replace(duration=t), False) for t, name in growth.items() if name not in runs}
     runs["msd_aic"] = (load_scenario("msd").replace(duration=settings.msd_duration_s), False)
     builds = {name: _build_once(*run) for name, run in runs.items()}
-    times = _interleaved({name: _closed_loop_trial(*run) for name, run in runs.items()}, settings.repeats)
+    times = _time_sliced(runs, settings.repeats, SLICE_S)
 
     cost = {"simulated_s": settings.duration_s, "time_step_s": d.time_step, "repeats": settings.repeats,
             "pid_gains_source": pid_source, "variants": {}}
@@ -445,8 +468,38 @@ def measure_sweep(settings: Settings) -> dict:
         return {"workers": k, "wall_s": _stats(times[k]), "runs_per_min": _stats(per_min)}
 
     return {"runs": len(scenarios), "simulated_s": settings.sweep_duration_s, "repeats": settings.sweep_repeats,
+            "quick": settings == QUICK,
             "cores": cores, "one_worker": figures(1), "all_cores": figures(cores),
-            "speedup_ratio": _stats(np.divide(times[1], times[cores]))}
+            "speedup_ratio": _stats(np.divide(times[1], times[cores])),
+            "machine_ceiling": _parallel_ceiling(settings.sweep_duration_s / 3, settings.sweep_repeats, cores)}
+
+
+def scaling_child(duration: float) -> None:
+    """Runs in a fresh process: prints the wall time of one (d) run (imports and build excluded)."""
+    from drake_aic.experiments.panda import demo_scenario
+
+    scenario = demo_scenario().replace(duration=duration)
+    simulator = _initialized(scenario, True)
+    print(json.dumps({"wall_s": _timed(simulator.AdvanceTo, scenario.num_steps * scenario.time_step)}))
+
+
+def _parallel_ceiling(duration: float, repeats: int, cores: int) -> dict:
+    """The speed-up this machine allows for this work: one (d) run alone in a fresh process,
+    then ``cores`` identical runs in ``cores`` processes at once; ceiling = cores × alone /
+    slowest of the simultaneous runs (cores when running side by side costs nothing)."""
+    code = f"from drake_aic.bench import scaling_child; scaling_child({duration!r})"
+
+    def walls(count):
+        children = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
+                    for _ in range(count)]
+        return [json.loads(child.communicate()[0].strip().splitlines()[-1])["wall_s"] for child in children]
+
+    alone, together = [], []
+    for _ in range(repeats):
+        alone.append(walls(1)[0])
+        together.append(max(walls(cores)))
+    return {"simulated_s": duration, "alone_wall_s": _stats(alone), "side_by_side_wall_s": _stats(together),
+            "ceiling_ratio": _stats(cores * np.divide(alone, together))}
 
 
 # ---------------------------------------------------------------------------- profile
@@ -671,13 +724,22 @@ def _report_growth(g: dict, figure: str) -> list:
 
 
 def _report_sweep(sw: dict) -> list:
+    c = sw["machine_ceiling"]
     rows = [[sw[k]["workers"], _spread(sw[k]["wall_s"]), _spread(sw[k]["runs_per_min"])]
             for k in ("one_worker", "all_cores")]
     return [f"## 5. Sweep (Table I: {sw['runs']} runs of {sw['simulated_s']:g} s, {sw['repeats']} repeats, "
             f"{sw['cores']} cores)",
+            *([f"This item has {sw['repeats']} repeats where the others have 5: each repeat is "
+               f"{2 * sw['runs']} runs of {sw['simulated_s']:g} s, and more would take the full run past "
+               "15 minutes."] if sw["repeats"] < 5 and not sw["quick"] else []),
             f"Wall time of `simulate_many(..., keep={SWEEP_KEEP})`, including process start-up: each run "
-            "brings back its summary and the arrays Table I's metrics need, as `reproduce` does.",
-            _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}."]
+            "brings back its summary and the arrays Table I's metrics need, as `reproduce` does. This "
+            "process is one lane and the other cores are worker processes.",
+            _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}.",
+            f"What the machine allows: one {c['simulated_s']:g} s run of (d) alone in a fresh process takes "
+            f"{_spread(c['alone_wall_s'])} s; {sw['cores']} of them side by side, in {sw['cores']} processes, "
+            f"take {_spread(c['side_by_side_wall_s'])} s each at the slowest. So {sw['cores']} cores give at most "
+            f"{_spread(c['ceiling_ratio'])} times one core's throughput on this work, start-up aside."]
 
 
 def _report_profile(pr: dict) -> list:
@@ -705,7 +767,9 @@ def report_markdown(r: dict, figure: str) -> str:
               f"numpy {m['numpy']}, Drake {m['drake']}; {m['date']}; load average at start "
               + ", ".join(f"{x:.2f}" for x in m["load_average_at_start"]) + ".",
               "Timed figures are the median (min–max) of repeats interleaved across the variants of an item; "
-              "only `Simulator.AdvanceTo` is timed."]
+              "only `Simulator.AdvanceTo` is timed. In items 1 and 4 the closed-loop runs of a repeat take "
+              f"turns, {SLICE_S:g} s of simulated time each, so a drift in the machine's speed hits every "
+              "variant alike."]
     parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
     parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."

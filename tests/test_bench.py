@@ -149,6 +149,10 @@ def test_sweep(quick):
         positive_spread(sweep[key]["wall_s"], f"sweep.{key}.wall_s")
         positive_spread(sweep[key]["runs_per_min"], f"sweep.{key}.runs_per_min")
     positive_spread(sweep["speedup_ratio"], "sweep.speedup_ratio")
+    ceiling = get(sweep, "machine_ceiling")
+    for key in ("alone_wall_s", "side_by_side_wall_s", "ceiling_ratio"):
+        positive_spread(ceiling[key], f"sweep.machine_ceiling.{key}")
+    assert ceiling["ceiling_ratio"]["max"] <= 1.5 * sweep["cores"]  # side by side is never much faster
 
 
 def test_targets_and_check_exit_code(quick):
