@@ -249,8 +249,12 @@ def measure_closed_loop(settings: Settings) -> tuple:
 
     walls = [times[name] for name in growth.values()]
     slope, intercept, residuals = _fit(list(growth), [np.median(w) for w in walls])
+    # Paired within each repeat: wall per simulated second of the longest run over the shortest's.
+    (t_short, short), (t_long, long_) = min(growth.items()), max(growth.items())
+    per_second = np.divide(times[long_], t_long) / np.divide(times[short], t_short)
     by_duration = {"simulated_s": list(growth), "wall_s": [_stats(w) for w in walls], "slope_s_per_s": slope,
-                   "intercept_s": intercept, "rel_residuals_ratio": residuals, "max_rel_residual_ratio": max(residuals)}
+                   "intercept_s": intercept, "rel_residuals_ratio": residuals, "max_rel_residual_ratio": max(residuals),
+                   "long_over_short_wall_per_s_ratio": _stats(per_second)}
     msd = runs["msd_aic"][0]
     closed = {"n": [1, 7], "scenario": [f"msd, AIC without updates ({msd.duration:g} s)", "Panda (c)"],
               "us_per_step": [_closed_loop_figures(msd, times["msd_aic"])["us_per_step"],
@@ -596,9 +600,9 @@ def evaluate_targets(r: dict) -> dict:
                                   2.0, r["diagram_cost"]["d_over_b_ratio"]["median"]),
         "blocks_n7_us_per_tick": _target("estimator + controller + learner wired, n = 7, raw µs per tick",
                                          50.0, r["block_cost"]["n7"]["all"]["raw_us_per_tick"]["median"]),
-        "wall_linearity_max_rel_residual_ratio": _target(
-            "wall time of (d) against simulated duration: max relative residual of the line fit",
-            0.05, r["growth"]["duration"]["max_rel_residual_ratio"]),
+        "wall_linearity_long_over_short_ratio": _target(
+            "wall time of (d) per simulated second, longest run over shortest (1 = linear, > 1 = it slows down)",
+            1.05, r["growth"]["duration"]["long_over_short_wall_per_s_ratio"]["median"]),
         "decimated_rss_slope_mib_per_100s": _target("peak RSS of decimated runs: MiB per 100 s simulated",
                                                     5.0, r["memory"]["growth"]["rss_slope_mib_per_100s"]),
         "sweep_speedup_ratio": _target(f"Table I sweep speed-up on {cores} cores", 1.8 if cores == 2 else 0.9 * cores,
@@ -714,7 +718,10 @@ def _report_growth(g: dict, figure: str) -> list:
                    [[f"{t:g}", _spread(w), f"{e:.3f}"]
                     for t, w, e in zip(d["simulated_s"], d["wall_s"], d["rel_residuals_ratio"])]),
             f"Fit: wall = {d['slope_s_per_s']:.4g} s/s × simulated {d['intercept_s']:+.3g} s; "
-            f"max relative residual {d['max_rel_residual_ratio']:.3f}.",
+            f"max relative residual {d['max_rel_residual_ratio']:.3f}. Wall time per simulated second, the "
+            f"{max(d['simulated_s']):g} s run over the {min(d['simulated_s']):g} s run of the same repeat: "
+            f"{_spread(d['long_over_short_wall_per_s_ratio'])} (1 is linear growth; the target uses this, since "
+            "the fit's residual at the shortest run is as large as the machine's drift).",
             _table(["joints n", "blocks wired, raw µs/tick"],
                    [[n, _spread(u)] for n, u in zip(j["n"], j["us_per_tick"])]),
             f"Fit: {j['slope_us_per_joint']:.3g} µs per joint {j['intercept_us']:+.3g} µs.",
