@@ -23,8 +23,9 @@ ratios between variants hold even while the machine's speed drifts.
    logging, and decimated logging (``log_period`` = 0.01 s) for growing durations. The
    figure is the child's VmHWM: its ``ru_maxrss`` (kept in the JSON) starts at the
    parent's RSS, because Linux carries the high-water mark across ``exec``.
-4. Growth: wall time of (d) against simulated duration (a line fit), and µs per tick of
-   the wired blocks against the number of joints n.
+4. Growth: wall time of one long (d) run at each growth duration (a line fit), that run
+   against fresh short runs of the same total length taking turns with it (the linearity
+   figure), and µs per tick of the wired blocks against the number of joints n.
 5. Table I's sweep through ``simulate_many`` on 1 worker and on every core, wall time
    including process start-up.
 
@@ -193,30 +194,62 @@ def _build_once(scenario, loggers: bool) -> float:
     return build
 
 
-def _time_sliced(runs: dict, repeats: int, slice_s: float) -> dict:
-    """{name: [wall seconds of each repeat]} of ``runs`` ({name: (scenario, loggers)}).
+def _time_sliced(runs: dict, repeats: int, slice_s: float, *, checkpoints=None, chain=None) -> tuple:
+    """Wall seconds of ``runs`` ({name: (scenario, loggers)}), taking turns.
 
     Each repeat builds every run's simulator, then advances them in turn by ``slice_s`` of
     simulated time (in the given order on even repeats, reversed on odd ones) until each
     has reached its duration, and sums each run's slices. A change in the machine's speed
     then hits every variant alike, to within one slice, which whole-run interleaving on a
-    noisy machine does not give.
+    noisy machine does not give. ``checkpoints`` ({name: [simulated s]}) also records the
+    wall time a run had spent when it reached each of those times. ``chain`` = (name,
+    total s): that run is rebuilt (outside the timer) each time it finishes, until the
+    runs have simulated ``total`` seconds in all, so that fresh runs keep pace with a
+    long one.
+
+    Returns ({name: [s per repeat]}, {name: {t: [s per repeat]}}, [chain's s per repeat]).
     """
-    results = {name: [] for name in runs}
+    checkpoints = checkpoints or {}
+    chain_name, chain_total = chain or (None, 0.0)
+    totals = {name: [] for name in runs}
+    marks = {name: {t: [] for t in ts} for name, ts in checkpoints.items()}
+    chained = []
     for repeat in range(repeats):
-        ends = {name: s.num_steps * s.time_step for name, (s, _) in runs.items()}
         simulators = {name: _initialized(s, logged) for name, (s, logged) in runs.items()}
+        ends = {name: s.duration for name, (s, _) in runs.items()}
         spent = dict.fromkeys(runs, 0.0)
+        chain_spent, chain_left = 0.0, chain_total
         order = list(runs) if repeat % 2 == 0 else list(reversed(runs))
-        k = 0
-        while any(simulators[name].get_context().get_time() < ends[name] for name in order):
-            k += 1
+        active = set(runs)
+        while active:
             for name in order:
-                if simulators[name].get_context().get_time() < ends[name]:
-                    spent[name] += _timed(simulators[name].AdvanceTo, min(k * slice_s, ends[name]))
+                if name not in active:
+                    continue
+                simulator = simulators[name]
+                target = min(simulator.get_context().get_time() + slice_s, ends[name])
+                spent[name] += _timed(simulator.AdvanceTo, target)
+                for t in checkpoints.get(name, ()):
+                    if abs(target - t) < 1e-9:
+                        marks[name][t].append(spent[name])
+                if target < ends[name] - 1e-9:
+                    continue
+                if name != chain_name:
+                    active.discard(name)
+                    continue
+                if chain_left == chain_total:
+                    totals[name].append(spent[name])  # the chain's first run is a run like any other
+                chain_spent, chain_left = chain_spent + spent[name], chain_left - ends[name]
+                spent[name] = 0.0
+                if chain_left > 1e-9:
+                    simulators[name] = _initialized(*runs[name])
+                    ends[name] = min(runs[name][0].duration, chain_left)
+                else:
+                    active.discard(name)
         for name in runs:
-            results[name].append(spent[name])
-    return results
+            if name != chain_name:
+                totals[name].append(spent[name])
+        chained.append(chain_spent)
+    return totals, marks, chained
 
 
 def _closed_loop_figures(scenario, seconds) -> dict:
@@ -225,19 +258,30 @@ def _closed_loop_figures(scenario, seconds) -> dict:
 
 
 def measure_closed_loop(settings: Settings) -> tuple:
-    """Item 1, and item 4's duration growth and closed-loop n, interleaved in one set of rounds."""
+    """Item 1, and item 4's duration growth and closed-loop n, in one set of time-sliced rounds.
+
+    (d) runs once per repeat for the longest growth duration; its wall time at each growth
+    duration (the first 30 s of it are item 1's (d): the same work) is read at checkpoints.
+    A chain of fresh runs of the shortest duration keeps pace with it, so the linearity
+    figure compares the long run with fresh runs under the same machine speed.
+    """
     pid, pid_source = pid_overrides()
-    shortest = min(settings.growth_durations_s)
+    durations = sorted(settings.growth_durations_s)
+    shortest, longest = durations[0], durations[-1]
     variants = panda_variants(settings.duration_s, pid, shortest)
-    runs = {name: (s, logged) for name, (_, s, logged) in variants.items()}
-    d = runs["d_aic_learning"][0]
-    growth = {t: "d_aic_learning" if t == settings.duration_s else f"d_{t:g}s"
-              for t in sorted(settings.growth_durations_s)}
-    ratios = dict(RATIOS, logged_over_d_ratio=("d_aic_learning_logged", growth[shortest]))
-    runs |= {name: (d.replace(duration=t), False) for t, name in growth.items() if name not in runs}
+    d = variants["d_aic_learning"][1]
+    runs = {name: (s, logged) for name, (_, s, logged) in variants.items() if name != "d_aic_learning"}
+    runs["d_long"] = (d.replace(duration=longest), False)
+    runs["d_fresh"] = (d.replace(duration=shortest), False)
     runs["msd_aic"] = (load_scenario("msd").replace(duration=settings.msd_duration_s), False)
     builds = {name: _build_once(*run) for name, run in runs.items()}
-    times = _time_sliced(runs, settings.repeats, SLICE_S)
+    builds["d_aic_learning"] = _build_once(d, False)
+    checkpoints = {"d_long": sorted(set(durations) | {settings.duration_s})}
+    times, marks, chained = _time_sliced(runs, settings.repeats, SLICE_S, checkpoints=checkpoints,
+                                         chain=("d_fresh", longest))
+    times["d_aic_learning"] = marks["d_long"][settings.duration_s]
+    at = marks["d_long"]
+    ratios = dict(RATIOS, logged_over_d_ratio=("d_aic_learning_logged", None))
 
     cost = {"simulated_s": settings.duration_s, "time_step_s": d.time_step, "repeats": settings.repeats,
             "pid_gains_source": pid_source, "variants": {}}
@@ -245,16 +289,15 @@ def measure_closed_loop(settings: Settings) -> tuple:
         cost["variants"][name] = {"what": what, "loggers": logged, "build_s": builds[name],
                                   **_closed_loop_figures(s, times[name])}
     for key, (num, den) in ratios.items():
-        cost[key] = _stats(np.divide(times[num], times[den]))
+        # The logged run is as long as the shortest growth run: compare it with (d) at that time.
+        cost[key] = _stats(np.divide(times[num], at[shortest] if den is None else times[den]))
 
-    walls = [times[name] for name in growth.values()]
-    slope, intercept, residuals = _fit(list(growth), [np.median(w) for w in walls])
-    # Paired within each repeat: wall per simulated second of the longest run over the shortest's.
-    (t_short, short), (t_long, long_) = min(growth.items()), max(growth.items())
-    per_second = np.divide(times[long_], t_long) / np.divide(times[short], t_short)
-    by_duration = {"simulated_s": list(growth), "wall_s": [_stats(w) for w in walls], "slope_s_per_s": slope,
+    walls = [at[t] for t in durations]
+    slope, intercept, residuals = _fit(durations, [np.median(w) for w in walls])
+    by_duration = {"simulated_s": durations, "wall_s": [_stats(w) for w in walls], "slope_s_per_s": slope,
                    "intercept_s": intercept, "rel_residuals_ratio": residuals, "max_rel_residual_ratio": max(residuals),
-                   "long_over_short_wall_per_s_ratio": _stats(per_second)}
+                   "fresh_chain_wall_s": _stats(chained),
+                   "long_over_fresh_ratio": _stats(np.divide(times["d_long"], chained))}
     msd = runs["msd_aic"][0]
     closed = {"n": [1, 7], "scenario": [f"msd, AIC without updates ({msd.duration:g} s)", "Panda (c)"],
               "us_per_step": [_closed_loop_figures(msd, times["msd_aic"])["us_per_step"],
@@ -600,9 +643,10 @@ def evaluate_targets(r: dict) -> dict:
                                   2.0, r["diagram_cost"]["d_over_b_ratio"]["median"]),
         "blocks_n7_us_per_tick": _target("estimator + controller + learner wired, n = 7, raw µs per tick",
                                          50.0, r["block_cost"]["n7"]["all"]["raw_us_per_tick"]["median"]),
-        "wall_linearity_long_over_short_ratio": _target(
-            "wall time of (d) per simulated second, longest run over shortest (1 = linear, > 1 = it slows down)",
-            1.05, r["growth"]["duration"]["long_over_short_wall_per_s_ratio"]["median"]),
+        "wall_linearity_long_over_fresh_ratio": _target(
+            "wall time of one long (d) run over fresh short runs of the same total length, taking turns "
+            "(1 = linear, > 1 = it slows down as it runs)",
+            1.05, r["growth"]["duration"]["long_over_fresh_ratio"]["median"]),
         "decimated_rss_slope_mib_per_100s": _target("peak RSS of decimated runs: MiB per 100 s simulated",
                                                     5.0, r["memory"]["growth"]["rss_slope_mib_per_100s"]),
         "sweep_speedup_ratio": _target(f"Table I sweep speed-up on {cores} cores", 1.8 if cores == 2 else 0.9 * cores,
@@ -718,10 +762,12 @@ def _report_growth(g: dict, figure: str) -> list:
                    [[f"{t:g}", _spread(w), f"{e:.3f}"]
                     for t, w, e in zip(d["simulated_s"], d["wall_s"], d["rel_residuals_ratio"])]),
             f"Fit: wall = {d['slope_s_per_s']:.4g} s/s × simulated {d['intercept_s']:+.3g} s; "
-            f"max relative residual {d['max_rel_residual_ratio']:.3f}. Wall time per simulated second, the "
-            f"{max(d['simulated_s']):g} s run over the {min(d['simulated_s']):g} s run of the same repeat: "
-            f"{_spread(d['long_over_short_wall_per_s_ratio'])} (1 is linear growth; the target uses this, since "
-            "the fit's residual at the shortest run is as large as the machine's drift).",
+            f"max relative residual {d['max_rel_residual_ratio']:.3f}. The times are one "
+            f"{max(d['simulated_s']):g} s run read when it reached each duration. Alongside it, fresh "
+            f"{min(d['simulated_s']):g} s runs one after another (rebuilt outside the timer) covered the same "
+            f"{max(d['simulated_s']):g} s in {_spread(d['fresh_chain_wall_s'])} s: the long run took "
+            f"{_spread(d['long_over_fresh_ratio'])} times as long (1 is linear growth; the target uses this, "
+            "since both saw the same machine speed).",
             _table(["joints n", "blocks wired, raw µs/tick"],
                    [[n, _spread(u)] for n, u in zip(j["n"], j["us_per_tick"])]),
             f"Fit: {j['slope_us_per_joint']:.3g} µs per joint {j['intercept_us']:+.3g} µs.",

@@ -15,7 +15,7 @@ from drake_aic.cli import main
 
 VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_logged")
 RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "logged_over_d_ratio")
-TARGETS = ("d_over_b_ratio", "blocks_n7_us_per_tick", "wall_linearity_long_over_short_ratio",
+TARGETS = ("d_over_b_ratio", "blocks_n7_us_per_tick", "wall_linearity_long_over_fresh_ratio",
            "decimated_rss_slope_mib_per_100s", "sweep_speedup_ratio")
 MACHINE = ("nproc", "platform", "cpu_model", "python", "numpy", "drake", "date")
 
@@ -130,7 +130,8 @@ def test_growth(quick):
         positive_spread(w, "growth.duration.wall_s")
     assert d["slope_s_per_s"] > 0 and math.isfinite(d["intercept_s"])
     assert 0 <= d["max_rel_residual_ratio"] == max(d["rel_residuals_ratio"])
-    positive_spread(d["long_over_short_wall_per_s_ratio"], "growth.duration.long_over_short_wall_per_s_ratio")
+    positive_spread(d["long_over_fresh_ratio"], "growth.duration.long_over_fresh_ratio")
+    positive_spread(d["fresh_chain_wall_s"], "growth.duration.fresh_chain_wall_s")
     j = g["joints"]
     assert j["n"] == [1, 7, 21, 63]
     for u in j["us_per_tick"]:
