@@ -1265,7 +1265,7 @@ def _initial_tau_inv(base, row) -> float:
 
 
 def _prose_tuning(ctx) -> str:
-    state, R = ctx["state"], ctx["R"]
+    state = ctx["state"]
     target = state["target_mae"]
     out = [
         f"**How the controllers were tuned alike.** The reference is the AIC without updates at the paper's tuning, "

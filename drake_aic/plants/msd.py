@@ -7,7 +7,6 @@ does no work. The plant is discrete with the control period as its step, so
 plant and blocks update together.
 """
 
-import numpy as np
 from pydrake.multibody.plant import AddMultibodyPlant, MultibodyPlantConfig
 from pydrake.multibody.tree import PrismaticJoint, PrismaticSpring, SpatialInertia
 
