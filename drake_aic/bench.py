@@ -51,6 +51,7 @@ from pydrake.systems.framework import DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, ZeroOrderHold
 
 from drake_aic import free_energy as fe
+from drake_aic._systems import at_least, clip
 from drake_aic.config import load_scenario
 
 H = 1e-3  # s, the control period of every benchmark
@@ -65,10 +66,10 @@ PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_prec
             "tau_inverse": "learner", "actuation": "controller"}
 SWEEP_KEEP = ("t", "q", "target")  # the arrays each sweep run brings back
 PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
-# Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}.
+# Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}; the
+# logged run's ratio (logged_over_d_ratio) is taken against (d) of the same length.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
-          "d_over_a_ratio": ("d_aic_learning", "a_none"),
-          "logged_over_d_ratio": ("d_aic_learning_logged", "d_aic_learning")}  # measured at equal length
+          "d_over_a_ratio": ("d_aic_learning", "a_none")}
 
 
 @dataclass(frozen=True)
@@ -281,16 +282,16 @@ def measure_closed_loop(settings: Settings) -> tuple:
                                          chain=("d_fresh", longest))
     times["d_aic_learning"] = marks["d_long"][settings.duration_s]
     at = marks["d_long"]
-    ratios = dict(RATIOS, logged_over_d_ratio=("d_aic_learning_logged", None))
 
     cost = {"simulated_s": settings.duration_s, "time_step_s": d.time_step, "repeats": settings.repeats,
             "pid_gains_source": pid_source, "variants": {}}
     for name, (what, s, logged) in variants.items():
         cost["variants"][name] = {"what": what, "loggers": logged, "build_s": builds[name],
                                   **_closed_loop_figures(s, times[name])}
-    for key, (num, den) in ratios.items():
-        # The logged run is as long as the shortest growth run: compare it with (d) at that time.
-        cost[key] = _stats(np.divide(times[num], at[shortest] if den is None else times[den]))
+    for key, (num, den) in RATIOS.items():
+        cost[key] = _stats(np.divide(times[num], times[den]))
+    # The logged run is as long as the shortest growth run: compare it with (d) at that time.
+    cost["logged_over_d_ratio"] = _stats(np.divide(times["d_aic_learning_logged"], at[shortest]))
 
     walls = [at[t] for t in durations]
     slope, intercept, residuals = _fit(durations, [np.median(w) for w in walls])
@@ -356,8 +357,7 @@ class FusedReference(LeafSystem):
                                                           self._p_mu_prime), x[6 * n :]
 
     def _action(self, a, errors, precisions):
-        a_new = a + H * fe.action_rate(errors, precisions, self._k["a"])
-        return np.minimum(np.maximum(a_new, -self._limit), self._limit)
+        return clip(a + H * fe.action_rate(errors, precisions, self._k["a"]), -self._limit, self._limit)
 
     def _calc_actuation(self, context, output):
         n = self._n
@@ -372,9 +372,9 @@ class FusedReference(LeafSystem):
         errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, tau_inv)
         new_belief = x[: 3 * n] + H * np.concatenate(fe.belief_rate(errors, precisions, belief, tau_inv, k["mu"]))
         lo, hi, tau_lo = self._bounds
-        new_p = np.minimum(np.maximum(x[4 * n : 6 * n] + H * np.concatenate(
-            fe.sensory_precision_rate(errors, precisions, k["sigma"])), lo), hi)
-        new_tau = np.maximum(tau_inv + H * fe.tau_inv_rate(errors, precisions, belief, mu_d, k["tau"]), tau_lo)
+        new_p = clip(x[4 * n : 6 * n] + H * np.concatenate(fe.sensory_precision_rate(errors, precisions, k["sigma"])),
+                     lo, hi)
+        new_tau = at_least(tau_inv + H * fe.tau_inv_rate(errors, precisions, belief, mu_d, k["tau"]), tau_lo)
         discrete_state.get_mutable_vector(0).SetFromVector(
             np.concatenate([new_belief, self._action(a, errors, precisions), new_p, new_tau]))
 
@@ -467,12 +467,21 @@ def memory_child(duration: float, log_period: float, run: bool) -> None:
     print(json.dumps({"vmhwm_kib": hwm, "ru_maxrss_kib": maxrss, "log_bytes": log_bytes}))
 
 
+def _children(code: str, count: int = 1) -> list:
+    """Runs ``count`` fresh Python processes of ``code`` at once; the JSON each printed last."""
+    children = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                                 text=True) for _ in range(count)]
+    outputs = []
+    for child in children:
+        stdout, stderr = child.communicate()
+        if child.returncode != 0:
+            raise RuntimeError(f"bench child failed ({code}): {stderr.strip()}")
+        outputs.append(json.loads(stdout.strip().splitlines()[-1]))
+    return outputs
+
+
 def _child_rss(duration: float, log_period: float, run: bool) -> dict:
-    code = f"from drake_aic.bench import memory_child; memory_child({duration!r}, {log_period!r}, {run!r})"
-    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    if done.returncode != 0:
-        raise RuntimeError(f"memory child failed: {done.stderr.strip()}")
-    out = json.loads(done.stdout.strip().splitlines()[-1])
+    (out,) = _children(f"from drake_aic.bench import memory_child; memory_child({duration!r}, {log_period!r}, {run!r})")
     return {"peak_rss_mib": out["vmhwm_kib"] / 1024, "ru_maxrss_mib": out["ru_maxrss_kib"] / 1024,
             "log_bytes": out["log_bytes"]}
 
@@ -537,9 +546,7 @@ def _parallel_ceiling(duration: float, repeats: int, cores: int) -> dict:
     code = f"from drake_aic.bench import scaling_child; scaling_child({duration!r})"
 
     def walls(count):
-        children = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, text=True)
-                    for _ in range(count)]
-        return [json.loads(child.communicate()[0].strip().splitlines()[-1])["wall_s"] for child in children]
+        return [out["wall_s"] for out in _children(code, count)]
 
     alone, together = [], []
     for _ in range(repeats):
@@ -706,7 +713,8 @@ def plot_growth(r: dict, path: str) -> None:
 def _report_diagram_cost(dc: dict) -> list:
     rows = [[k, v["what"], f"{v['build_s']:.3g}", _spread(v["wall_s"]), _spread(v["realtime_factor_ratio"]),
              _spread(v["us_per_step"])] for k, v in dc["variants"].items()]
-    ratios = [[k.removesuffix("_ratio").replace("_over_", " / "), _spread(dc[k])] for k in RATIOS]
+    ratios = [[k.removesuffix("_ratio").replace("_over_", " / "), _spread(dc[k])]
+              for k in (*RATIOS, "logged_over_d_ratio")]
     return [f"## 1. Diagram cost on the Panda pick-and-place ({dc['simulated_s']:g} s simulated, "
             f"{dc['time_step_s'] * 1e3:g} ms step, {dc['repeats']} repeats)",
             f"PID gains: {dc['pid_gains_source']}. No loggers except in the last row. Build: build the diagram, "
