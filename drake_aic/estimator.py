@@ -84,6 +84,7 @@ def FreeEnergyEstimator_(T):
             self._n = n
             self._pid = a["pid_joints"]
             self._any_pid = bool(np.any(self._pid))
+            self._pid_stacked = np.tile(self._pid, 3)  # the mask over [μ; μ'; μ'']
             self._log_det = a["log_det"]
 
             self._observation = self.DeclareVectorInputPort("observation", 2 * n)
@@ -185,7 +186,7 @@ def FreeEnergyEstimator_(T):
             new = np.concatenate(belief) + self._h * np.concatenate(rate)
             if self._any_pid:
                 limit = fe.pid_limit_belief(self._target.Eval(context)).stacked()
-                new = np.where(np.tile(self._pid, 3), limit, new)
+                new = np.where(self._pid_stacked, limit, new)
             discrete_state.get_mutable_vector(self._state).SetFromVector(new)
 
     return Impl

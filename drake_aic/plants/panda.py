@@ -99,6 +99,7 @@ from pathlib import Path
 
 import numpy as np
 from pydrake.autodiffutils import AutoDiffXd
+from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -114,11 +115,11 @@ from pydrake.multibody.tree import (
     WeldJoint_,
 )
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem_, ValueProducer
 from pydrake.systems.primitives import Adder
 from pydrake.systems.scalar_conversion import TemplateSystem
 
+from drake_aic._systems import clip
 from drake_aic.plants import PlantPorts
 
 __all__ = [
@@ -366,9 +367,9 @@ def _limit(prev, request, effort, step):
     if request.dtype != object and prev.dtype != object:
         delta = request - prev
         rate_active = np.abs(delta) > step
-        rate_limited = prev + np.minimum(np.maximum(delta, -step), step)
+        rate_limited = prev + clip(delta, -step, step)
         effort_active = np.abs(rate_limited) > effort
-        return np.minimum(np.maximum(rate_limited, -effort), effort), effort_active, rate_active
+        return clip(rate_limited, -effort, effort), effort_active, rate_active
     n = len(request)
     out = np.empty(n, dtype=object)
     effort_active = np.zeros(n, dtype=bool)
