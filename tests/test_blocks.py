@@ -479,16 +479,22 @@ def symbolic_update_inputs(x):
     return np.array([Expression(v) for v in variables], dtype=object), dict(zip(variables, map(float, x)))
 
 
-@pytest.mark.parametrize("name", list(BLOCKS))
-def test_block_autodiff_update_equals_float(name):
-    block = BLOCKS[name][0]().ToAutoDiffXd()
+def converted_update(name, convert, value):
+    """(each state group's update of block ``name`` converted by ``convert``, its inputs
+    made by ``value``; the float block's update of the same inputs)."""
+    block = convert(BLOCKS[name][0]())
     ctx = block.CreateDefaultContext()
-    fix_inputs(name, block, ctx, as_autodiff)
+    fix_inputs(name, block, ctx, value)
     update = block.EvalUniquePeriodicDiscreteUpdate(ctx)
     expected = float_update(name)
     assert update.num_groups() == len(expected)
-    for i, want in enumerate(expected):
-        got = update.get_vector(i).CopyToVector()
+    return [update.get_vector(i).CopyToVector() for i in range(len(expected))], expected
+
+
+@pytest.mark.parametrize("name", list(BLOCKS))
+def test_block_autodiff_update_equals_float(name):
+    groups, expected = converted_update(name, lambda block: block.ToAutoDiffXd(), as_autodiff)
+    for got, want in zip(groups, expected):
         assert all(isinstance(g, AutoDiffXd) for g in got)
         np.testing.assert_allclose(ExtractValue(got).ravel(), want, rtol=1e-14, atol=1e-15)
 
@@ -513,8 +519,6 @@ def test_controller_autodiff_gradient_wrt_observation():
 @pytest.mark.filterwarnings("ignore:invalid value encountered:RuntimeWarning")
 @pytest.mark.parametrize("name", list(BLOCKS))
 def test_block_symbolic_update_equals_float(name):
-    block = BLOCKS[name][0]().ToSymbolic()
-    ctx = block.CreateDefaultContext()
     envs = {}
 
     def symbolic(x):
@@ -522,12 +526,8 @@ def test_block_symbolic_update_equals_float(name):
         envs.update(env)
         return expr
 
-    fix_inputs(name, block, ctx, symbolic)
-    update = block.EvalUniquePeriodicDiscreteUpdate(ctx)
-    expected = float_update(name)
-    assert update.num_groups() == len(expected)
-    for i, want in enumerate(expected):
-        got = update.get_vector(i).CopyToVector()
+    groups, expected = converted_update(name, lambda block: block.ToSymbolic(), symbolic)
+    for got, want in zip(groups, expected):
         assert all(isinstance(g, Expression) for g in got)
         values = np.array([g.Evaluate(envs) for g in got])
         np.testing.assert_allclose(values, want, rtol=1e-13, atol=1e-15)
