@@ -37,17 +37,14 @@ class Run:
             f.write("\n")
 
 
-def collect(aic, context, *, release: bool = False) -> dict:
-    """Logged arrays of a simulated diagram, keyed as in trajectory.npz. With ``release``
-    each logger's buffer is emptied once copied, so the logs are never held twice."""
+def collect(aic, context) -> dict:
+    """Logged arrays of a simulated diagram, keyed as in trajectory.npz."""
     n = aic.scenario.num_joints
     data = {}
     for name, logger in aic.loggers.items():
-        log = logger.FindMutableLog(context)
+        log = logger.FindLog(context)
         data.setdefault("t", log.sample_times().copy())
         values = log.data().copy()
-        if release:
-            log.Clear()
         if name == "state":
             data["q"], data["v"] = values[:n], values[n:]
         elif name == "free_energy":
@@ -90,7 +87,7 @@ def simulate(scenario: Scenario) -> Run:
     simulator = Simulator(aic.diagram, context)
     simulator.Initialize()
     simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
-    data = collect(aic, context, release=True)
+    data = collect(aic, context)
     return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
 
 
