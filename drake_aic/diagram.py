@@ -227,6 +227,11 @@ def _initialize_pid_integral(aic: AicDiagram, context):
     pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
 
 
+def _add_zero_action(builder, scenario: Scenario):
+    """Adds ``zero_action`` (a zero torque for every joint) and returns its output port."""
+    return builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(scenario.num_joints))).get_output_port()
+
+
 def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     """Builds the scenario's whole diagram, with loggers sampling every ``log_period``
     seconds (every control step by default; ``loggers=False`` leaves them out, e.g. for
@@ -252,8 +257,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
             tau_inverse=learner.GetOutputPort("tau_inverse"),
         )
     elif s.controller == "none":
-        actuation = builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(s.num_joints))).get_output_port()
-        signals["actuation"] = actuation
+        actuation = signals["actuation"] = _add_zero_action(builder, s)
     else:
         actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
         signals["actuation"] = actuation
@@ -261,8 +265,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     if s.close_loop or s.controller == "none":
         builder.Connect(actuation, plant_ports.actuation)
     else:
-        zero = builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(s.num_joints)))
-        builder.Connect(zero.get_output_port(), plant_ports.actuation)
+        builder.Connect(_add_zero_action(builder, s), plant_ports.actuation)
     signals.update(plant_ports.reports)
 
     sinks = {}
