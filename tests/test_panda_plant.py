@@ -21,13 +21,11 @@ from drake_aic.plants import panda as P
 from drake_aic.plants.panda import (
     PANDA_EFFORT_LIMITS,
     PANDA_HOME,
-    TorqueLimiter,
-    TorqueLimiter_,
     add_panda,
     make_panda_plant,
     panda_urdf_path,
-    set_initial_torque,
 )
+from drake_aic.plants.torque_limiter import TorqueLimiter, TorqueLimiter_, set_initial_torque
 
 # Measured with drake 1.51.1 (2 s from PANDA_HOME, zero controller torque):
 #   no payload: max |q(t) - q(0)| = 0.0 rad (the nominal compensation cancels

@@ -98,8 +98,6 @@ import xml.etree.ElementTree as ET
 from pathlib import Path
 
 import numpy as np
-from pydrake.autodiffutils import AutoDiffXd
-from pydrake.common.value import AbstractValue
 from pydrake.math import RigidTransform, RollPitchYaw
 from pydrake.multibody.plant import (
     AddMultibodyPlant,
@@ -115,26 +113,20 @@ from pydrake.multibody.tree import (
     WeldJoint_,
 )
 from pydrake.systems.controllers import InverseDynamics
-from pydrake.systems.framework import DiagramBuilder, EventStatus, LeafSystem_, ValueProducer
+from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder
-from pydrake.systems.scalar_conversion import TemplateSystem
-
-from drake_aic._systems import clip
 from drake_aic.plants import PlantPorts
+from drake_aic.plants.torque_limiter import PANDA_TORQUE_RATE_LIMIT, TorqueLimiter, _as_float, check_time_step
 
 __all__ = [
     "PANDA_EFFORT_LIMITS",
     "PANDA_HOME",
     "PANDA_JOINT_NAMES",
     "PANDA_MAX_PAYLOAD",
-    "PANDA_TORQUE_RATE_LIMIT",
     "PAYLOAD_OFFSET_IN_FLANGE",
-    "TorqueLimiter",
-    "TorqueLimiter_",
     "add_panda",
     "make_panda_plant",
     "panda_urdf_path",
-    "set_initial_torque",
 ]
 
 #: Names of the 7 arm joints, in the plant's q/v/actuation order.
@@ -143,9 +135,6 @@ PANDA_JOINT_NAMES = tuple(f"panda_joint{i}" for i in range(1, 8))
 #: Franka's published joint torque limits (N·m), joints 1..7.
 PANDA_EFFORT_LIMITS = np.array([87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0])
 PANDA_EFFORT_LIMITS.flags.writeable = False
-
-#: Franka's published joint torque rate limit (N·m/s), every joint.
-PANDA_TORQUE_RATE_LIMIT = 1000.0
 
 #: Franka's maximum payload (kg).
 PANDA_MAX_PAYLOAD = 3.0
@@ -276,20 +265,6 @@ def _add_panda_model(plant: MultibodyPlant):
     return model
 
 
-def _as_float(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
-
-
-def _check_time_step(time_step) -> float:
-    h = _as_float(time_step)
-    if not (math.isfinite(h) and h > 0.0):
-        raise ValueError(f"time_step must be finite and > 0 s, got {time_step!r}")
-    return h
-
-
 def _check_payload(payload_mass) -> float:
     m = _as_float(payload_mass)
     if not (math.isfinite(m) and 0.0 <= m <= PANDA_MAX_PAYLOAD):
@@ -320,7 +295,7 @@ def make_panda_plant(
     Raises:
         ValueError: bad ``time_step`` or ``payload_mass`` (the message names it).
     """
-    h = _check_time_step(time_step)
+    h = check_time_step(time_step)
     m = _check_payload(payload_mass)
     # Live (unsampled) output ports: every block and the plant read the same pre-step state at t_k.
     config = MultibodyPlantConfig(time_step=h, use_sampled_output_ports=False)
@@ -347,260 +322,6 @@ def make_panda_plant(
     plant.Finalize()
     assert plant.num_positions() == plant.num_velocities() == plant.num_actuators() == 7
     return plant
-
-
-# ------------------------------------------------------------------ torque limiter
-
-
-def _value(x) -> float:
-    return float(x) if isinstance(x, (float, int)) else x.value()
-
-
-def _isnan_any(x: np.ndarray) -> bool:
-    if x.dtype != object:
-        return bool(np.isnan(x).any())
-    return any(math.isnan(xi.value()) for xi in x)
-
-
-def _limit(prev, request, effort, step):
-    """(out, effort_active, rate_active): rate limit (±step) first, then effort (±effort)."""
-    if request.dtype != object and prev.dtype != object:
-        delta = request - prev
-        rate_active = np.abs(delta) > step
-        rate_limited = prev + clip(delta, -step, step)
-        effort_active = np.abs(rate_limited) > effort
-        return clip(rate_limited, -effort, effort), effort_active, rate_active
-    n = len(request)
-    out = np.empty(n, dtype=object)
-    effort_active = np.zeros(n, dtype=bool)
-    rate_active = np.zeros(n, dtype=bool)
-    for i in range(n):
-        delta = request[i] - prev[i]
-        if delta > step[i]:
-            delta, rate_active[i] = delta * 0.0 + step[i], True
-        elif delta < -step[i]:
-            delta, rate_active[i] = delta * 0.0 - step[i], True
-        y = prev[i] + delta
-        if y > effort[i]:
-            y, effort_active[i] = y * 0.0 + effort[i], True
-        elif y < -effort[i]:
-            y, effort_active[i] = y * 0.0 - effort[i], True
-        out[i] = y
-    return out, effort_active, rate_active
-
-
-@TemplateSystem.define("TorqueLimiter_", T_list=(float, AutoDiffXd))
-def TorqueLimiter_(T):
-    class Impl(LeafSystem_[T]):
-        """Per-joint torque rate and effort limiter (Franka's published limits).
-
-        Implements the limits Franka publishes for the Panda's joint torque
-        command: effort ±87, 87, 87, 87, 12, 12, 12 N·m and rate 1000 N·m/s
-        (the defaults in :func:`add_panda`), as a sampled system of period
-        ``h = time_step``. With ``prev`` the last torque sent (state)::
-
-            torque = clip(prev + clip(request − prev, ±rate_limit·h), ±effort_limits)
-
-        rate limit first, then effort limit, per joint. ``torque`` is direct
-        feedthrough of ``torque_request`` (no added delay); at each periodic
-        update ``prev`` becomes the torque sent, and the per-joint counts of
-        steps where the effort limit or the rate limit was active are
-        incremented. A NaN in ``torque_request`` raises RuntimeError (it never
-        reaches ``torque``).
-
-        .. pydrake_system::
-
-            name: TorqueLimiter
-            input_ports:
-            - torque_request
-            - <span style="color:gray">initial_torque</span>
-            output_ports:
-            - torque
-            - limit_counts
-
-        ``limit_counts`` (2n) holds the effort-limited step counts, then the
-        rate-limited step counts. The optional ``initial_torque`` port (gray)
-        exists when ``initial_torque_input=True``: at ``Simulator.Initialize()``
-        an initialization event sets ``prev`` to its value (if connected) and
-        zeroes the counts. Otherwise ``prev`` starts at ``initial_torque``
-        (default zeros); see also :func:`set_initial_torque`.
-
-        The discrete state is one group of 3n: [prev; effort counts; rate counts].
-        """
-
-        def _construct(
-            self,
-            effort_limits,
-            rate_limit=PANDA_TORQUE_RATE_LIMIT,
-            time_step=1e-3,
-            initial_torque=None,
-            initial_torque_input=False,
-            converter=None,
-        ):
-            LeafSystem_[T].__init__(self, converter)
-            self.set_name("torque_limiter")
-            effort = np.array(effort_limits, dtype=float).reshape(-1)
-            n = effort.size
-            if n == 0 or not np.all(effort > 0.0):
-                raise ValueError(f"effort_limits must be a non-empty vector of values > 0, got {effort_limits!r}")
-            rate = float(rate_limit)
-            if not rate > 0.0:
-                raise ValueError(f"rate_limit must be > 0 N·m/s (inf allowed), got {rate_limit!r}")
-            h = _check_time_step(time_step)
-            tau0 = np.zeros(n) if initial_torque is None else np.array(initial_torque, dtype=float).reshape(-1)
-            if tau0.size != n or np.isnan(tau0).any():
-                raise ValueError(f"initial_torque must be {n} numbers, got {initial_torque!r}")
-            self._n = n
-            self._effort = effort
-            self._rate = rate
-            self._h = h
-            self._step = np.full(n, rate * h)
-            self._tau0 = tau0
-            self._has_init_input = bool(initial_torque_input)
-
-            self._request = self.DeclareVectorInputPort("torque_request", n)
-            self._xd = self.DeclareDiscreteState(np.concatenate([tau0, np.zeros(2 * n)]))
-            # The limited torque and the active flags, computed once per step for the
-            # output and the update.
-            self._limited_cache = self.DeclareCacheEntry(
-                "limited torque, effort and rate flags",
-                ValueProducer(
-                    allocate=lambda: AbstractValue.Make(None),
-                    calc=lambda context, value: value.set_value(self._limited(context)),
-                ),
-                prerequisites_of_calc={self._request.ticket(), self.xd_ticket()},
-            )
-            self.DeclareVectorOutputPort(
-                "torque",
-                n,
-                self._calc_torque,
-                prerequisites_of_calc={self._limited_cache.ticket()},
-            )
-            self.DeclareVectorOutputPort(
-                "limit_counts", 2 * n, self._calc_counts, prerequisites_of_calc={self.xd_ticket()}
-            )
-            self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
-            if self._has_init_input:
-                self._init_input = self.DeclareVectorInputPort("initial_torque", n)
-                self.DeclareInitializationDiscreteUpdateEvent(self._initialize)
-
-        def _construct_copy(self, other, converter=None):
-            Impl._construct(
-                self,
-                other._effort,
-                other._rate,
-                other._h,
-                other._tau0,
-                other._has_init_input,
-                converter=converter,
-            )
-
-        # -- accessors
-        @property
-        def num_joints(self) -> int:
-            return self._n
-
-        @property
-        def effort_limits(self) -> np.ndarray:
-            return self._effort.copy()
-
-        @property
-        def rate_limit(self) -> float:
-            return self._rate
-
-        @property
-        def time_step(self) -> float:
-            return self._h
-
-        def get_torque_request_input_port(self):
-            return self.get_input_port(0)
-
-        def get_initial_torque_input_port(self):
-            if not self._has_init_input:
-                raise RuntimeError(f"{self.get_name()}: built without an initial_torque input port")
-            return self._init_input
-
-        def get_torque_output_port(self):
-            return self.get_output_port(0)
-
-        def get_limit_counts_output_port(self):
-            return self.get_output_port(1)
-
-        # -- calculations
-        def _x(self, context):
-            """The discrete state [prev; effort counts; rate counts] (a copy for AutoDiffXd)."""
-            xd = context.get_discrete_state(self._xd)
-            return xd.value() if T is float else xd.CopyToVector()
-
-        def _limited(self, context):
-            request = self._request.Eval(context)
-            if _isnan_any(request):
-                values = [float(r) if T is float else r.value() for r in request]
-                raise RuntimeError(
-                    f"TorqueLimiter '{self.get_name()}': input port 'torque_request' holds NaN "
-                    f"at t = {_value(context.get_time()):.6g} s: {np.array(values)}"
-                )
-            prev = self._x(context)[: self._n]
-            return _limit(prev, request, self._effort, self._step)
-
-        def _calc_torque(self, context, output):
-            output.SetFromVector(self._limited_cache.Eval(context)[0])
-
-        def _calc_counts(self, context, output):
-            output.SetFromVector(self._x(context)[self._n :])
-
-        def _update(self, context, discrete_state):
-            out, effort_active, rate_active = self._limited_cache.Eval(context)
-            n = self._n
-            x = self._x(context)
-            effort_counts = x[n : 2 * n] + effort_active.astype(float)
-            rate_counts = x[2 * n :] + rate_active.astype(float)
-            new = np.concatenate([out, effort_counts, rate_counts])
-            discrete_state.get_mutable_vector(self._xd).SetFromVector(new)
-            return EventStatus.Succeeded()
-
-        def _initialize(self, context, discrete_state):
-            x = np.array(self._x(context))
-            if self._init_input.HasValue(context):
-                tau = self._init_input.Eval(context)
-                if _isnan_any(tau):
-                    raise RuntimeError(
-                        f"TorqueLimiter '{self.get_name()}': input port 'initial_torque' holds NaN"
-                    )
-                x[: self._n] = tau
-            x[self._n :] = 0.0 * x[self._n :]
-            discrete_state.get_mutable_vector(self._xd).SetFromVector(x)
-            return EventStatus.Succeeded()
-
-    return Impl
-
-
-#: The default (float) instantiation; ``TorqueLimiter_[AutoDiffXd]`` also exists.
-TorqueLimiter = TorqueLimiter_[None]
-
-
-def set_initial_torque(limiter, context, tau, *, reset_counts: bool = True) -> None:
-    """Sets the limiter's "last torque sent" (and zeroes its counts) in ``context``.
-
-    ``context`` may be the root (diagram) context or the limiter's own. If the
-    limiter initializes from its ``initial_torque`` input (the default in
-    :func:`add_panda`), ``Simulator.Initialize()`` overwrites this: call it
-    after ``Initialize()``.
-    """
-    try:
-        limiter.ValidateContext(context)
-        ctx = context
-    except (RuntimeError, ValueError):
-        ctx = limiter.GetMyMutableContextFromRoot(context)
-    n = limiter.num_joints
-    tau = np.asarray(tau, dtype=float).reshape(-1)
-    if tau.size != n or np.isnan(tau).any():
-        raise ValueError(f"tau must be {n} numbers, got {tau!r}")
-    x = np.array(ctx.get_discrete_state(0).value(), dtype=float)
-    x[:n] = tau
-    if reset_counts:
-        x[n:] = 0.0
-    ctx.SetDiscreteState(0, x)
 
 
 # ------------------------------------------------------------------------ assembly
@@ -638,7 +359,7 @@ def add_panda(
         ``torque_limit_counts`` (limiter ``limit_counts``, 14) and
         ``torque_command`` (limiter ``torque``, 7: what the plant receives).
     """
-    h = _check_time_step(time_step)
+    h = check_time_step(time_step)
     _check_payload(payload_mass)
     plant = make_panda_plant(time_step=h, payload_mass=payload_mass, builder=builder)
     nominal = make_panda_plant(time_step=h, payload_mass=0.0)
