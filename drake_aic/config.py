@@ -16,16 +16,18 @@ import dataclasses
 import math
 from dataclasses import dataclass, field
 from importlib import resources
-from typing import List
+from typing import List, Optional
 
 import numpy as np
 from pydrake.common.yaml import yaml_dump, yaml_load, yaml_load_typed
 
 from drake_aic.learner import LEARNABLE
+from drake_aic.plants.franka_effects import FRICTIONS, LIBFRANKA_MAX_CUTOFF_HZ, ROBOTS, FrankaEffects
 
 PLANTS = {"msd": 1, "panda": 7}
 TASKS = ("step", "pick_and_place")
-CONTROLLERS = ("aic", "pid", "pd", "none")
+CONTROLLERS = ("aic", "pid", "pd", "inverse_dynamics", "none")
+ACTION_BELIEFS = ("before_update", "after_update")
 
 
 def _list(*values):
@@ -47,7 +49,9 @@ class Scenario:
 
     plant: str = "msd"  # msd | panda
     task: str = "step"  # step | pick_and_place (panda only)
-    controller: str = "aic"  # aic | pid | pd (Drake's PidController; pd has ki = 0) | none (zero torque)
+    # aic | pid | pd (Drake's PidController; pd has ki = 0) | inverse_dynamics (Drake's
+    # InverseDynamicsController, computed torque; needs kp, kd) | none (zero torque)
+    controller: str = "aic"
     time_step: float = 1e-3  # s, the control period (and the plant's step)
     duration: float = 15.0  # s
     close_loop: bool = True  # False: estimation only, zero torque on the plant
@@ -82,13 +86,30 @@ class Scenario:
     noise_std: List[float] = _list(0.0)  # std of the noise on o and o'
     seed: int = 0
 
-    # Drake-controller gains (controller: pid | pd); empty = the AIC's equivalent gains.
+    # Drake-controller gains. controller: pid | pd: in N·m/rad, N·m/(rad·s), N·m·s/rad; empty =
+    # the AIC's equivalent gains. controller: inverse_dynamics: the acceleration gains of
+    # q̈* = kp e + ki ∫e + kd ė (1/s², 1/s³, 1/s); kp and kd required, ki empty = 0.
     kp: List[float] = field(default_factory=list)
     ki: List[float] = field(default_factory=list)
     kd: List[float] = field(default_factory=list)
 
     payload_mass: float = 0.0  # kg, panda only
     msd: MassSpringDamper = field(default_factory=MassSpringDamper)
+
+    # Which belief the action law reads at step k (controller: aic): before_update = μ̃_k, the
+    # belief the estimator reads too (a joint Euler step of the gradient flow, as the paper's
+    # eq. (8) and (10) discretise it); after_update = μ̃_{k+1}, as Pezzato's AICpandapickplace.cpp.
+    action_belief: str = "before_update"
+
+    # The real robot's imperfections (drake_aic/plants/franka_effects.py), panda only.
+    # robot: a preset, ideal (none of them, the default) | franka_like. Each field below left
+    # empty (null) takes the preset's value; a value given overrides it.
+    robot: str = "ideal"
+    torque_filter_hz: Optional[float] = None  # libfranka's low-pass cutoff (Hz), .inf = off
+    command_delay_steps: Optional[int] = None  # control steps the command reaches the joints late
+    friction: Optional[str] = None  # none | identified (Gaz et al. 2019) | residual
+    friction_residual_fraction: Optional[float] = None  # s in (0, 1]: what the compensation leaves
+    gravity_model_error: Optional[float] = None  # e: the compensation's link masses × (1 + e)
 
     # ------------------------------------------------------------------
     @property
@@ -108,6 +129,13 @@ class Scenario:
     def pid_joints(self) -> np.ndarray:
         """Mask of joints in the τ⁻¹ → ∞ (PID) limit."""
         return np.isinf(self.per_joint("tau_inv"))
+
+    @property
+    def franka_effects(self) -> FrankaEffects:
+        """The robot's imperfections: the ``robot`` preset with the fields given here over it."""
+        preset = ROBOTS[self.robot]
+        given = {name: getattr(self, name) for name in _EFFECT_FIELDS if getattr(self, name) is not None}
+        return dataclasses.replace(preset, **given)
 
     def per_joint(self, name: str) -> np.ndarray:
         """Field ``name`` as an n-vector (a one-element list broadcast to n)."""
@@ -140,6 +168,8 @@ _PER_JOINT = [
     if f.name not in ("learn",) and ("List" in str(f.type) or "list" in str(f.type))
 ]
 
+
+_EFFECT_FIELDS = [f.name for f in dataclasses.fields(FrankaEffects)]
 
 _ALLOWED = {
     **{k: "0 <= value < inf (1/s)" for k in ("kappa_mu", "kappa_a", "kappa_sigma", "kappa_tau")},
@@ -250,6 +280,16 @@ def validate(s: Scenario) -> Scenario:
     for name in ("kp", "ki", "kd"):
         if getattr(s, name):
             _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), _ALLOWED[name])
+    if s.controller == "inverse_dynamics":
+        for name in ("kp", "kd"):
+            if not getattr(s, name):
+                raise ValueError(
+                    f"{name}: controller: inverse_dynamics needs it (acceleration gain, "
+                    f"{'1/s²' if name == 'kp' else '1/s'}, one value or one per joint); allowed: 0 <= gain < inf"
+                )
+    if s.action_belief not in ACTION_BELIEFS:
+        raise ValueError(f"action_belief: '{s.action_belief}' is unknown; allowed: {list(ACTION_BELIEFS)}")
+    _validate_robot(s)
     _check("payload_mass", s.payload_mass, lambda v: finite(v) & (v >= 0) & (v <= 3), "0 <= payload_mass <= 3 kg")
     if s.payload_mass > 0 and s.plant != "panda":
         raise ValueError("payload_mass: only the panda plant carries a payload; allowed: 0 for msd")
@@ -257,6 +297,45 @@ def validate(s: Scenario) -> Scenario:
         bound = (lambda v: finite(v) & (v > 0)) if name == "mass" else (lambda v: finite(v) & (v >= 0))
         _check(f"msd.{name}", getattr(s.msd, name), bound, "0 < mass < inf; 0 <= stiffness, damping < inf")
     return s
+
+
+def _validate_robot(s: Scenario) -> None:
+    if s.robot not in ROBOTS:
+        raise ValueError(f"robot: '{s.robot}' is unknown; allowed: {list(ROBOTS)}")
+    given = [name for name in _EFFECT_FIELDS if getattr(s, name) is not None]
+    if s.plant != "panda" and (s.robot != "ideal" or given):
+        field_name = "robot" if s.robot != "ideal" else given[0]
+        raise ValueError(f"{field_name}: only the panda plant has the real robot's imperfections; allowed: robot: ideal "
+                         "and the effect fields left empty for msd")
+    e = s.franka_effects
+    f_c = _as_number("torque_filter_hz", e.torque_filter_hz)
+    if math.isnan(f_c) or not (0 < f_c < LIBFRANKA_MAX_CUTOFF_HZ or f_c == math.inf):
+        raise ValueError(
+            f"torque_filter_hz: {e.torque_filter_hz!r} is out of range; allowed: 0 < value < "
+            f"{LIBFRANKA_MAX_CUTOFF_HZ:g} Hz (libfranka filters only below kMaxCutoffFrequency), or .inf for no filter"
+        )
+    k = e.command_delay_steps
+    if isinstance(k, bool) or not isinstance(k, int) or not 0 <= k <= 1000:
+        raise ValueError(f"command_delay_steps: {k!r} is out of range; allowed: an integer, 0 <= value <= 1000")
+    if e.friction not in FRICTIONS:
+        raise ValueError(f"friction: '{e.friction}' is unknown; allowed: {list(FRICTIONS)}")
+    fraction = _as_number("friction_residual_fraction", e.friction_residual_fraction)
+    if not 0 < fraction <= 1:
+        raise ValueError(f"friction_residual_fraction: {fraction!r} is out of range; allowed: 0 < value <= 1")
+    if s.friction_residual_fraction is not None and e.friction != "residual":
+        raise ValueError(f"friction_residual_fraction: set, but friction is '{e.friction}'; allowed: only with "
+                         "friction: residual")
+    error = _as_number("gravity_model_error", e.gravity_model_error)
+    if not (math.isfinite(error) and -1 < error <= 1):
+        raise ValueError(f"gravity_model_error: {error!r} is out of range; allowed: -1 < value <= 1 "
+                         "(the compensation's link masses × (1 + value))")
+
+
+def _as_number(name, value) -> float:
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name}: {value!r} is not a number") from None
 
 
 # ----------------------------------------------------------------------
@@ -319,7 +398,9 @@ def _typed_load_error(data: dict, error: Exception) -> str:
             f = next((f for f in dataclasses.fields(Scenario) if f.name == key), None)
             names = {"typing.List[float]": "a number or a list of numbers", "typing.List[str]": "a list of names",
                      "<class 'float'>": "a number", "<class 'int'>": "an integer", "<class 'bool'>": "true or false",
-                     "<class 'str'>": "a name"}
+                     "<class 'str'>": "a name", "typing.Optional[float]": "a number, or null for the robot preset's",
+                     "typing.Optional[int]": "an integer, or null for the robot preset's",
+                     "typing.Optional[str]": "a name, or null for the robot preset's"}
             if f is None:
                 expected = f"one of the fields {[f.name for f in dataclasses.fields(Scenario)]}"
             else:

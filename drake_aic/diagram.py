@@ -119,7 +119,9 @@ def add_plant(builder, scenario: Scenario) -> PlantPorts:
         )
     from drake_aic.plants.panda import add_panda
 
-    return add_panda(builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass)
+    return add_panda(
+        builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass, effects=scenario.franka_effects
+    )
 
 
 def add_active_inference(builder, scenario: Scenario, observation, target):

@@ -116,6 +116,7 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import Adder
 from drake_aic.plants import PlantPorts
+from drake_aic.plants.franka_effects import IDEAL, FrankaEffects, add_franka_effects, compensation_model
 from drake_aic.plants.torque_limiter import PANDA_TORQUE_RATE_LIMIT, TorqueLimiter, _as_float, check_time_step
 
 __all__ = [
@@ -333,6 +334,7 @@ def add_panda(
     time_step: float = 1e-3,
     payload_mass: float = 0.0,
     initial_torque=None,
+    effects: FrankaEffects = IDEAL,
 ) -> PlantPorts:
     """Adds the Panda with gravity compensation and Franka's torque limits to ``builder``.
 
@@ -352,9 +354,15 @@ def add_panda(
             default) sets it at ``Simulator.Initialize()`` to the gravity
             compensation torque at the initial state, so an arm at rest is not
             rate-limited on its first step.
+        effects: the real robot's imperfections (:class:`FrankaEffects`;
+            default :data:`IDEAL`, none). Those that are on add their blocks
+            (``torque_filter``, ``command_delay`` before ``torque_sum``;
+            ``joint_friction`` on the plant) and change the compensation's
+            model, see :mod:`drake_aic.plants.franka_effects`.
 
     Returns:
-        PlantPorts with ``actuation`` = the Adder's controller-torque input (7),
+        PlantPorts with ``actuation`` = the controller-torque input (7): the
+        Adder's, or the first effect block's,
         ``state`` = the plant's [q; v] (14), ``num_joints`` = 7, and reports
         ``torque_limit_counts`` (limiter ``limit_counts``, 14) and
         ``torque_command`` (limiter ``torque``, 7: what the plant receives).
@@ -362,7 +370,8 @@ def add_panda(
     h = check_time_step(time_step)
     _check_payload(payload_mass)
     plant = make_panda_plant(time_step=h, payload_mass=payload_mass, builder=builder)
-    nominal = make_panda_plant(time_step=h, payload_mass=0.0)
+    # --- the real robot's imperfections (franka_effects.py): the compensation's model ...
+    nominal = compensation_model(make_panda_plant(time_step=h, payload_mass=0.0), effects)
     n = plant.num_actuators()
 
     gravity = InverseDynamics(nominal, InverseDynamics.InverseDynamicsMode.kGravityCompensation)
@@ -388,9 +397,13 @@ def add_panda(
     builder.Connect(limiter.get_torque_output_port(), plant.get_actuation_input_port())
     if initial_torque is None:
         builder.Connect(gravity.get_output_port_generalized_force(), limiter.get_initial_torque_input_port())
+    # ... and the blocks on the controller torque and on the joints (none for the ideal robot).
+    command_input, command_output = add_franka_effects(builder, effects, plant=plant, time_step=h)
+    if command_output is not None:
+        builder.Connect(command_output, torque_sum.get_input_port(0))
     return PlantPorts(
         plant=plant,
-        actuation=torque_sum.get_input_port(0),
+        actuation=command_input if command_input is not None else torque_sum.get_input_port(0),
         state=plant.get_state_output_port(),
         num_joints=n,
         reports={

@@ -1,0 +1,156 @@
+"""The real robot's imperfections (drake_aic/plants/franka_effects.py): one step of each
+block against the formula of its source, and how the presets wire them."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.autodiffutils import AutoDiffXd
+from pydrake.multibody.tree import BodyIndex
+from pydrake.systems.analysis import Simulator
+
+from drake_aic.config import load_scenario
+from drake_aic.diagram import build_diagram
+from drake_aic.plants.franka_effects import (
+    FRANKA_LIKE,
+    FrankaEffects,
+    JointFriction,
+    JointFriction_,
+    TorqueLowPassFilter,
+    TorqueLowPassFilter_,
+    command_delay,
+    compensation_model,
+)
+from drake_aic.plants.panda import PANDA_HOME, make_panda_plant
+
+H = 1e-3
+RNG = np.random.default_rng(12)
+
+
+def test_lowpass_filter_step_is_libfrankas_formula():
+    """frankaemika/libfranka src/lowpass_filter.cpp:
+    gain = sample_time / (sample_time + (1.0 / (2.0 * M_PI * cutoff_frequency)));
+    return gain * y + (1 - gain) * y_last;"""
+    f_c, u, y_last = 100.0, RNG.normal(size=7), RNG.normal(size=7)
+    block = TorqueLowPassFilter(num_joints=7, cutoff_hz=f_c, time_step=H)
+    context = block.CreateDefaultContext()
+    context.SetDiscreteState(y_last)
+    block.get_input_port().FixValue(context, u)
+    gain = H / (H + (1.0 / (2.0 * math.pi * f_c)))
+    expected = gain * u + (1 - gain) * y_last
+    np.testing.assert_allclose(block.get_output_port().Eval(context), expected, rtol=0, atol=1e-15)
+    assert block.gain == pytest.approx(0.385869, abs=1e-6)  # 100 Hz at 1 kHz
+    # the update stores what was sent: the next y_last is this output
+    new = block.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+    np.testing.assert_allclose(new, expected, rtol=0, atol=1e-15)
+    assert block.ToAutoDiffXd() is not None and TorqueLowPassFilter_[AutoDiffXd] is not None
+
+
+@pytest.mark.parametrize("bad", [0.0, 1000.0, math.inf, -5.0])
+def test_lowpass_filter_refuses_a_cutoff_libfranka_would_not_filter_at(bad):
+    with pytest.raises(ValueError, match="cutoff_hz"):
+        TorqueLowPassFilter(num_joints=7, cutoff_hz=bad, time_step=H)
+
+
+@pytest.mark.parametrize("d", [1, 2, 3])
+def test_command_delay_outputs_the_input_of_k_steps_before(d):
+    """u_j reaches the joints at t_{j+d}: the output at step j is the input of step j − d (0 before)."""
+    n = 7
+    delay = command_delay(d, n, H)
+    context = delay.CreateDefaultContext()
+    inputs = RNG.normal(size=(8, n))
+    port = delay.get_input_port().FixValue(context, inputs[0])
+    for j, u in enumerate(inputs):
+        port.GetMutableData().set_value(u)
+        expected = inputs[j - d] if j >= d else np.zeros(n)
+        np.testing.assert_array_equal(delay.get_output_port().Eval(context), expected)
+        context.SetDiscreteState(delay.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector())
+
+
+def test_joint_friction_is_gaz_et_al_model_scaled():
+    """marcocognetti/FrankaEmikaPandaDynModel, cpp/panda_dyn_model_example (franka_model.h, FrictionTorque.cpp):
+    tau_f(i) = FI_1i/(1+exp(-FI_2i*(dq(i)+FI_3i))) - FI_1i/(1+exp(-FI_2i*FI_3i)); the plant feels −s·tau_f."""
+    FI_1 = [0.54615, 0.87224, 0.64068, 1.2794, 0.83904, 0.30301, 0.56489]
+    FI_2 = [5.1181, 9.0657, 10.136, 5.5903, 8.3469, 17.133, 10.336]
+    FI_3 = [0.039533, 0.025882, -0.04607, 0.036194, 0.026226, -0.021047, 0.0035526]
+    v = RNG.normal(scale=0.5, size=7)
+    tau_f = [
+        FI_1[i] / (1 + math.exp(-FI_2[i] * (v[i] + FI_3[i]))) - FI_1[i] / (1 + math.exp(-FI_2[i] * FI_3[i]))
+        for i in range(7)
+    ]
+    for scale in (1.0, 0.2):
+        block = JointFriction(scale=scale)
+        context = block.CreateDefaultContext()
+        block.get_input_port().FixValue(context, np.concatenate([PANDA_HOME, v]))
+        np.testing.assert_allclose(block.get_output_port().Eval(context), -scale * np.array(tau_f), rtol=1e-14, atol=1e-15)
+    # no torque at rest, and it always opposes the motion
+    block = JointFriction(scale=1.0)
+    context = block.CreateDefaultContext()
+    port = block.get_input_port().FixValue(context, np.concatenate([PANDA_HOME, np.zeros(7)]))
+    np.testing.assert_allclose(block.get_output_port().Eval(context), 0.0, atol=1e-15)
+    for v in RNG.normal(size=(20, 7)):
+        port.GetMutableData().set_value(np.concatenate([PANDA_HOME, v]))
+        assert np.all(block.get_output_port().Eval(context) * v < 0)
+    assert JointFriction_[AutoDiffXd] is not None and block.ToAutoDiffXd() is not None
+
+
+def test_gravity_model_error_scales_every_link_mass():
+    """The compensation's τ_g with g × (1 + e) equals τ_g of the same plant with every
+    body's spatial inertia (mass, and with it the inertia about the unchanged CoM) × (1 + e)."""
+    e = 0.15
+    q = PANDA_HOME + RNG.normal(scale=0.3, size=7)
+    scaled = compensation_model(make_panda_plant(), FrankaEffects(gravity_model_error=e))
+    c_scaled = scaled.CreateDefaultContext()
+    scaled.SetPositions(c_scaled, q)
+    reference = make_panda_plant()
+    c_ref = reference.CreateDefaultContext()
+    reference.SetPositions(c_ref, q)
+    for i in range(reference.num_bodies()):
+        body = reference.get_body(BodyIndex(i))
+        if body.default_mass() > 0:
+            M = body.default_spatial_inertia()
+            scaled_M = type(M)(M.get_mass() * (1 + e), M.get_com(), M.get_unit_inertia())
+            body.SetSpatialInertiaInBodyFrame(c_ref, scaled_M)
+    np.testing.assert_allclose(
+        scaled.CalcGravityGeneralizedForces(c_scaled), reference.CalcGravityGeneralizedForces(c_ref), rtol=1e-12, atol=1e-12
+    )
+    untouched = compensation_model(make_panda_plant(), FrankaEffects())
+    np.testing.assert_array_equal(untouched.gravity_field().gravity_vector(), [0.0, 0.0, -9.81])
+
+
+def test_ideal_robot_adds_no_block_and_franka_like_adds_each():
+    def names(scenario):
+        d = build_diagram(scenario, loggers=False).diagram
+        return {d.GetSystems()[i].get_name() for i in range(len(d.GetSystems()))}
+
+    ideal = names(load_scenario("panda"))
+    assert not ideal & {"torque_filter", "command_delay", "joint_friction"}
+    franka = names(load_scenario("panda", ["robot=franka_like"]))
+    assert franka - ideal == {"torque_filter", "command_delay", "joint_friction"}
+    only_friction = names(load_scenario("panda", ["friction=identified"]))
+    assert only_friction - ideal == {"joint_friction"}
+    assert load_scenario("panda", ["robot=franka_like"]).franka_effects == FRANKA_LIKE
+
+
+def test_franka_like_torque_path_filters_then_delays_the_controller_torque():
+    """Along a short closed-loop run: what reaches torque_sum at step k is the filter's output
+    of step k − 1, and the filter output is libfranka's formula applied to the controller's torque."""
+    s = load_scenario("panda", ["robot=franka_like", "duration=0.05", "noise_std=0"])
+    aic = build_diagram(s, loggers=False)
+    context = aic.create_context()
+    simulator = Simulator(aic.diagram, context)
+    simulator.Initialize()
+    controller, filt, delay = (aic.system(n) for n in ("controller", "torque_filter", "command_delay"))
+    gain = filt.gain
+    y_prev = np.zeros(7)
+    sent_prev = None
+    for k in range(40):
+        t = (k + 1) * s.time_step
+        u = controller.GetOutputPort("actuation").Eval(controller.GetMyContextFromRoot(context))
+        y = filt.get_output_port().Eval(filt.GetMyContextFromRoot(context))
+        np.testing.assert_allclose(y, gain * u + (1 - gain) * y_prev, rtol=0, atol=1e-12)
+        at_sum = delay.get_output_port().Eval(delay.GetMyContextFromRoot(context))
+        np.testing.assert_array_equal(at_sum, np.zeros(7) if sent_prev is None else sent_prev)
+        y_prev, sent_prev = y, y
+        simulator.AdvanceTo(t)
+    assert np.abs(y_prev).max() > 0  # the controller did act
