@@ -289,6 +289,9 @@ def validate(s: Scenario) -> Scenario:
                 )
     if s.action_belief not in ACTION_BELIEFS:
         raise ValueError(f"action_belief: '{s.action_belief}' is unknown; allowed: {list(ACTION_BELIEFS)}")
+    if s.action_belief == "after_update" and (s.controller != "aic" or not s.close_loop):
+        raise ValueError("action_belief: 'after_update' needs controller: aic and close_loop: true (no action "
+                         "law reads the belief otherwise); allowed: before_update")
     _validate_robot(s)
     _check("payload_mass", s.payload_mass, lambda v: finite(v) & (v >= 0) & (v <= 3), "0 <= payload_mass <= 3 kg")
     if s.payload_mass > 0 and s.plant != "panda":

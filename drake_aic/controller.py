@@ -29,17 +29,24 @@ def ActiveInferenceController_(T):
         Ports (n joints): ``observation`` = [o; o'] (2n), ``belief`` =
         [μ; μ'; μ''] (3n), ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹]
         (2n). ``actuation`` (n) is the action after this step's update, sent at
-        once: both published codes run "read o_k, update, send a_{k+1}" in
-        their 1 kHz loop, so the torque applied over [t_k, t_k+1) already uses
-        o_k. The state a holds the action before the update. ``equivalent_pid_gains`` = [κ_a Σ_o'⁻¹; κ_a Σ_o⁻¹] (2n): the
+        once, as Pezzato et al.'s 1 kHz loop (AICpandapickplace.cpp) does: "read
+        o_k, update, send a_{k+1}", so the torque applied over [t_k, t_k+1)
+        already uses o_k. (The authors' mass-spring-damper script instead
+        applies a_k over that step.) The state a holds the action before the
+        update. Which belief the
+        law reads is the wiring's choice: the estimator's ``belief`` (μ̃_k, the
+        one the estimator's own step reads; the default) or its
+        ``updated_belief`` (μ̃_{k+1}, as Pezzato et al.'s published loop;
+        scenario ``action_belief``). ``equivalent_pid_gains`` = [κ_a Σ_o'⁻¹; κ_a Σ_o⁻¹] (2n): the
         P and I gains of the PI controller this law becomes when τ⁻¹ → ∞
         (paper §IV-E). ``clipped_steps`` (n): per joint, how many updates
         so far hit ``action_limit``; clipping is never silent.
 
         State: a (n) and the clip counts (n), updated by forward Euler every
         ``time_step`` seconds; after each step a is clipped to
-        [−action_limit, action_limit] as in both published codes (the clip
-        also stops the integral action from winding up). Numeric parameters:
+        [−action_limit, action_limit] as in the authors' script (Pezzato's
+        loop does not clip; ``action_limit: .inf`` is that); the clip also
+        stops the integral action from winding up. Numeric parameters:
         ``kappa_a`` (1/s), ``action_limit``.
 
         A NaN or infinite value on any input raises ``RuntimeError`` naming

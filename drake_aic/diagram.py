@@ -141,6 +141,7 @@ def add_active_inference(builder, scenario: Scenario, observation, target):
             sigma_mu_prime_inv=s.per_joint("sigma_mu_prime_inv"),
             pid_joints=s.pid_joints,
             log_det=s.log_det_terms,
+            updated_belief_output=s.action_belief == "after_update",
         ),
     )
     controller = builder.AddNamedSystem(
@@ -178,7 +179,9 @@ def add_active_inference(builder, scenario: Scenario, observation, target):
     connect(learner.GetOutputPort("sensory_precision"), estimator.GetInputPort("sensory_precision"))
     connect(learner.GetOutputPort("sensory_precision"), controller.GetInputPort("sensory_precision"))
     connect(learner.GetOutputPort("tau_inverse"), estimator.GetInputPort("tau_inverse"))
-    connect(estimator.GetOutputPort("belief"), controller.GetInputPort("belief"))
+    # The action reads μ̃_k (before_update, the default) or μ̃_{k+1} (after_update, Pezzato's loop).
+    action_belief = "belief" if s.action_belief == "before_update" else "updated_belief"
+    connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
     connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
     connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
     return estimator, controller, learner

@@ -27,6 +27,7 @@ def FreeEnergyEstimator_(T):
             - prediction_errors
             - free_energy
             - prior_precision
+            - <span style="color:gray">updated_belief</span>
 
         Ports (n joints): ``observation`` = [o; o'] (2n), ``target`` = μ_d (n),
         ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹] (2n), ``tau_inverse``
@@ -34,7 +35,12 @@ def FreeEnergyEstimator_(T):
         [ε_o; ε_o'; ε_μ; ε_μ'] (4n), ``free_energy`` = F (1, eq. (6), log-det
         terms included unless ``log_det=False``), ``prior_precision`` =
         [diag Σ_μ⁻¹; diag Σ_μ'⁻¹] (2n), read from this block's parameters so
-        the learner uses the same numbers.
+        the learner uses the same numbers. The optional ``updated_belief``
+        (3n, gray; with ``updated_belief_output=True``) is the belief after this
+        step's update, μ̃_{k+1} = μ̃_k + h dμ̃/dt, the value the state takes at the
+        update (computed once, shared with it): wire it to the controller for an
+        action that reads the updated belief, as Pezzato et al.'s published
+        loop does (``action_belief: after_update``); ``belief`` is μ̃_k.
 
         State: the belief (3n), updated by forward Euler every ``time_step``
         seconds. Numeric parameters (per joint, in the Context): ``kappa_mu``
@@ -54,6 +60,7 @@ def FreeEnergyEstimator_(T):
                 values (scalars or n-vectors).
             pid_joints: boolean mask (n) of joints in the τ⁻¹ → ∞ limit.
             log_det: include the −ln|P| terms in F.
+            updated_belief_output: declare the ``updated_belief`` port.
         """
 
         def _construct(
@@ -66,6 +73,7 @@ def FreeEnergyEstimator_(T):
             sigma_mu_prime_inv=1.0,
             pid_joints=None,
             log_det=True,
+            updated_belief_output=False,
             converter=None,
         ):
             LeafSystem_[T].__init__(self, converter)
@@ -79,6 +87,7 @@ def FreeEnergyEstimator_(T):
                 sigma_mu_prime_inv=per_joint(sigma_mu_prime_inv, n),
                 pid_joints=np.zeros(n, bool) if pid_joints is None else np.asarray(pid_joints, bool),
                 log_det=bool(log_det),
+                updated_belief_output=bool(updated_belief_output),
             )
             a = self._args
             self._n = n
@@ -129,6 +138,26 @@ def FreeEnergyEstimator_(T):
                 self._calc_prior_precision,
                 prerequisites_of_calc={self.all_parameters_ticket()},
             )
+            self._updated_cache = None
+            if a["updated_belief_output"]:
+                next_deps = error_deps | {self._sensory_precision.ticket(), self.all_parameters_ticket()}
+                if self._any_pid:
+                    next_deps.add(self._target.ticket())
+                # The step's new belief, computed once for the port and the update.
+                self._updated_cache = self.DeclareCacheEntry(
+                    "belief after this step's update",
+                    ValueProducer(
+                        allocate=lambda: AbstractValue.Make(None),
+                        calc=lambda context, value: value.set_value(self._next_belief(context)),
+                    ),
+                    prerequisites_of_calc=next_deps,
+                )
+                self.DeclareVectorOutputPort(
+                    "updated_belief",
+                    3 * n,
+                    lambda context, output: output.SetFromVector(self._updated_cache.Eval(context)),
+                    prerequisites_of_calc={self._updated_cache.ticket()},
+                )
             self.DeclarePeriodicDiscreteUpdateEvent(a["time_step"], 0.0, self._update)
 
         def _construct_copy(self, other, converter=None):
@@ -179,7 +208,8 @@ def FreeEnergyEstimator_(T):
             output.SetFromVector(np.concatenate(self._parameters(context)[1:]))
 
         # --- update -------------------------------------------------------
-        def _update(self, context, discrete_state):
+        def _next_belief(self, context):
+            """μ̃_{k+1} = μ̃_k + h dμ̃/dt (PID-mode joints pinned to the limit)."""
             belief, tau_inv, errors = self._errors_cache.Eval(context)
             kappa_mu = self._parameters(context)[0]
             rate = fe.belief_rate(errors, self._precisions(context), belief, tau_inv, kappa_mu)
@@ -187,6 +217,10 @@ def FreeEnergyEstimator_(T):
             if self._any_pid:
                 limit = fe.pid_limit_belief(self._target.Eval(context)).stacked()
                 new = np.where(self._pid_stacked, limit, new)
+            return new
+
+        def _update(self, context, discrete_state):
+            new = self._next_belief(context) if self._updated_cache is None else self._updated_cache.Eval(context)
             discrete_state.get_mutable_vector(self._state).SetFromVector(new)
 
     return Impl

@@ -84,6 +84,7 @@ BASELINE = (
     "sigma_o_prime_inv=1",
     "kappa_mu=11.67",
     "kappa_a=200",
+    "action_belief=after_update",  # its loop updates the belief, then the action from it
 )
 BASELINE_KAPPA_A_GAZEBO = 700.0  # the baseline's Gazebo κ_a: one extra run shows κ_a's effect
 PD_ZETA = 1.0  # damping ratio of the PD rule

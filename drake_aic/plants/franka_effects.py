@@ -155,17 +155,16 @@ def lowpass_gain(time_step: float, cutoff_hz: float) -> float:
     return time_step / (time_step + 1.0 / (2.0 * math.pi * cutoff_hz))
 
 
-def _exp(x):
-    return np.exp(x) if x.dtype != object else np.array([xi.exp() if hasattr(xi, "exp") else math.exp(xi) for xi in x])
-
-
 def gaz_friction(v, phi=GAZ_FRICTION):
     """τ_f(q̇) = φ1/(1 + exp(−φ2 (q̇ + φ3))) − φ1/(1 + exp(−φ2 φ3)), per joint (Gaz et al., RA-L 2019).
 
-    τ_f(0) = 0 and τ_f has the sign of q̇ (φ1, φ2 > 0), so −τ_f dissipates.
+    Evaluated as (φ1/2)(tanh(φ2 (q̇ + φ3)/2) − tanh(φ2 φ3/2)), the same function
+    (1/(1 + e^(−z)) = (1 + tanh(z/2))/2) without exp's overflow at large |q̇|, for
+    float, AutoDiffXd and Expression alike. τ_f(0) = 0 and τ_f has the sign of q̇
+    (φ1, φ2 > 0), so −τ_f dissipates.
     """
     phi1, phi2, phi3 = phi
-    return phi1 / (1.0 + _exp(-phi2 * (v + phi3))) - phi1 / (1.0 + np.exp(-phi2 * phi3))
+    return 0.5 * phi1 * (np.tanh(0.5 * phi2 * (v + phi3)) - np.tanh(0.5 * phi2 * phi3))
 
 
 # ------------------------------------------------------------------------------- blocks
