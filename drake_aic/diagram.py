@@ -12,7 +12,9 @@ Subsystem names: ``plant``, ``sensor``, ``target``, ``estimator``,
 ``controller``, ``learner`` (plus ``log_<signal>`` loggers and, for the
 Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
 ``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
-``PidController`` under the name ``controller``, on the same plant and sensor;
+``PidController`` under the name ``controller``, on the same plant and sensor
+(with ``controller: inverse_dynamics`` by Drake's ``InverseDynamicsController``,
+computed torque on a model of the plant);
 with ``controller: none`` there is no controller at all and the plant gets zero
 torque (for the Panda: gravity compensation only), the reference for what the
 plant alone costs.
@@ -22,7 +24,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.systems.controllers import PidController
+from pydrake.systems.controllers import InverseDynamicsController, PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     Adder,
@@ -199,16 +201,58 @@ def drake_pid_gains(scenario: Scenario):
     return kp, ki, kd
 
 
+def _add_desired_state(builder, n: int, target):
+    """Adds ``desired_state`` = [μ_d; 0] and returns its output port."""
+    desired = builder.AddNamedSystem("desired_state", MatrixGain(np.vstack([np.eye(n), np.zeros((n, n))])))
+    builder.Connect(target, desired.get_input_port())
+    return desired.get_output_port()
+
+
 def add_drake_pid(builder, scenario: Scenario, observation, target):
     """Adds Drake's ``PidController`` as ``controller``, desired state [μ_d; 0]."""
     n = scenario.num_joints
     kp, ki, kd = drake_pid_gains(scenario)
     pid = builder.AddNamedSystem("controller", PidController(kp=kp, ki=ki, kd=kd))
-    desired = builder.AddNamedSystem("desired_state", MatrixGain(np.vstack([np.eye(n), np.zeros((n, n))])))
-    builder.Connect(target, desired.get_input_port())
-    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(_add_desired_state(builder, n, target), pid.get_input_port_desired_state())
     builder.Connect(observation, pid.get_input_port_estimated_state())
     return pid
+
+
+def inverse_dynamics_model(scenario: Scenario, plant_ports: PlantPorts):
+    """The model the computed-torque controller inverts.
+
+    Panda: the payload-free arm with gravity off, because the robot adds its own gravity
+    compensation to every command (as libfranka users write M(q)·q̈* + c(q, q̇) and leave
+    gravity to the robot); the payload stays unknown, as to the AIC. Mass-spring-damper:
+    the true plant itself (its spring and damper are part of the model).
+    """
+    if scenario.plant != "panda":
+        return plant_ports.plant
+    from drake_aic.plants.panda import make_panda_plant
+
+    model = make_panda_plant(time_step=scenario.time_step)
+    model.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    return model
+
+
+def add_inverse_dynamics_controller(builder, scenario: Scenario, plant_ports: PlantPorts, observation, target):
+    """Adds Drake's ``InverseDynamicsController`` (computed torque) as ``controller``.
+
+    τ = M(q)·(kp (μ_d − q) + ki ∫(μ_d − q) dt + kd (0 − q̇)) + c(q, q̇) on
+    :func:`inverse_dynamics_model`, fed the observation, desired state [μ_d; 0]; the gains
+    are the scenario's kp, ki, kd (accelerations: 1/s², 1/s³, 1/s; ki empty = 0).
+    """
+    s, n = scenario, scenario.num_joints
+    kp, kd = s.per_joint("kp"), s.per_joint("kd")
+    ki = s.per_joint("ki") if s.ki else np.zeros(n)
+    model = inverse_dynamics_model(s, plant_ports)
+    controller = builder.AddNamedSystem(
+        "controller", InverseDynamicsController(model, kp=kp, ki=ki, kd=kd, has_reference_acceleration=False)
+    )
+    controller._model_plant = model  # keep the model alive as long as the controller (pydrake holds a C++ pointer)
+    builder.Connect(_add_desired_state(builder, n, target), controller.get_input_port_desired_state())
+    builder.Connect(observation, controller.get_input_port_estimated_state())
+    return controller
 
 
 def _initialize_pid_integral(aic: AicDiagram, context):
@@ -263,6 +307,9 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
         )
     elif s.controller == "none":
         actuation = signals["actuation"] = _add_zero_action(builder, s)
+    elif s.controller == "inverse_dynamics":
+        controller = add_inverse_dynamics_controller(builder, s, plant_ports, observation, target)
+        actuation = signals["actuation"] = controller.get_output_port_control()
     else:
         actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
         signals["actuation"] = actuation
