@@ -98,7 +98,7 @@ class Scenario:
 
     # Which belief the action law reads at step k (controller: aic): before_update = μ̃_k, the
     # belief the estimator reads too (a joint Euler step of the gradient flow, as the paper's
-    # eq. (8) and (10) discretise it); after_update = μ̃_{k+1}, as Pezzato's AICpandapickplace.cpp.
+    # eq. (6)–(7) and (8)–(9) discretise it); after_update = μ̃_{k+1}, as Pezzato's AICpandapickplace.cpp.
     action_belief: str = "before_update"
 
     # The real robot's imperfections (drake_aic/plants/franka_effects.py), panda only.

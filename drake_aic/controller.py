@@ -12,7 +12,7 @@ from drake_aic._systems import NamedParameters, all_finite, clip_and_flag, per_j
 @TemplateSystem.define("ActiveInferenceController_")
 def ActiveInferenceController_(T):
     class Impl(LeafSystem_[T], NamedParameters):
-        """Action update a ← clip(a − h κ_a (Σ_o⁻¹ ε_o + Σ_o'⁻¹ ε_o')), paper eq. (10)–(11).
+        """Action update a ← clip(a − h κ_a (Σ_o⁻¹ ε_o + Σ_o'⁻¹ ε_o')), paper eq. (8)–(9).
 
         .. pydrake_system::
 

@@ -12,7 +12,7 @@ from drake_aic._systems import NamedParameters, per_joint
 @TemplateSystem.define("FreeEnergyEstimator_")
 def FreeEnergyEstimator_(T):
     class Impl(LeafSystem_[T], NamedParameters):
-        """Belief update μ̃ ← μ̃ + h (Dμ̃ − κ_μ ∂F/∂μ̃), paper eq. (8)–(9) (corrected).
+        """Belief update μ̃ ← μ̃ + h (Dμ̃ − κ_μ ∂F/∂μ̃), paper eq. (6)–(7) (corrected).
 
         .. pydrake_system::
 
@@ -32,7 +32,7 @@ def FreeEnergyEstimator_(T):
         Ports (n joints): ``observation`` = [o; o'] (2n), ``target`` = μ_d (n),
         ``sensory_precision`` = [diag Σ_o⁻¹; diag Σ_o'⁻¹] (2n), ``tau_inverse``
         = diag τ⁻¹ (n). ``belief`` = [μ; μ'; μ''] (3n), ``prediction_errors`` =
-        [ε_o; ε_o'; ε_μ; ε_μ'] (4n), ``free_energy`` = F (1, eq. (6), log-det
+        [ε_o; ε_o'; ε_μ; ε_μ'] (4n), ``free_energy`` = F (1, eq. (5), log-det
         terms included unless ``log_det=False``), ``prior_precision`` =
         [diag Σ_μ⁻¹; diag Σ_μ'⁻¹] (2n), read from this block's parameters so
         the learner uses the same numbers. The optional ``updated_belief``

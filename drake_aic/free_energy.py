@@ -6,13 +6,13 @@ functions run on ``float`` arrays, on arrays of ``AutoDiffXd`` and on arrays of
 ``symbolic.Expression``. The three Drake blocks (estimator, controller,
 learner) call these functions and contain no math of their own.
 
-Notation (P = Σ⁻¹ is a precision, β = τ⁻¹; paper §III-B, eq. (5)–(6))::
+Notation (P = Σ⁻¹ is a precision, β = τ⁻¹; paper §III-B, eq. (5); equation numbers are those of the paper's LaTeX source)::
 
     ε_o  = o  − μ            ε_o' = o' − μ'
     ε_μ  = μ' − β(μ_d − μ)   ε_μ' = μ'' + β μ'
     F    = ½ Σ_i (P_i ε_i² − ln P_i)       i ∈ {o, o', μ, μ'}
 
-Gradients, with the paper's typos corrected (see ``REFERENCE.md`` §2)::
+Gradients, with the paper's typos corrected (derived in ``docs/equations.md``)::
 
     ∂F/∂μ   = β P_μ ε_μ − P_o ε_o
     ∂F/∂μ'  = P_μ ε_μ + β P_μ' ε_μ' − P_o' ε_o'
@@ -21,7 +21,7 @@ Gradients, with the paper's typos corrected (see ``REFERENCE.md`` §2)::
     ∂F/∂β   = −P_μ ε_μ (μ_d − μ) + P_μ' ε_μ' μ'
     ∂F/∂a   = P_o ε_o + P_o' ε_o'        (∂o/∂a taken as I)
 
-Gradient-flow update laws (κ's in 1/s; eq. (8), (10), (12), (13))::
+Gradient-flow update laws (κ's in 1/s; eq. (6)–(7), (8)–(9), (11), (12))::
 
     μ̇ = μ' − κ_μ ∂F/∂μ     μ̇' = μ'' − κ_μ ∂F/∂μ'     μ̇'' = −κ_μ ∂F/∂μ''
     ȧ = −κ_a ∂F/∂a          Ṗ_o = −κ_σ ∂F/∂P_o         β̇ = −κ_τ ∂F/∂β
@@ -93,7 +93,7 @@ def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionEr
 
 
 def free_energy(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
-    """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (6), up to its constant.
+    """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (5), up to its constant.
 
     With ``log_det=False`` the ln P terms are dropped, as in the baseline AIC
     of Pezzato et al. (RA-L 2020).
@@ -117,12 +117,12 @@ def gradient_belief(errors: PredictionErrors, precisions: Precisions, tau_inv):
 
 
 def gradient_action(errors: PredictionErrors, precisions: Precisions):
-    """∂F/∂a = P_o ε_o + P_o' ε_o', with ∂õ/∂a taken as the identity (eq. (10))."""
+    """∂F/∂a = P_o ε_o + P_o' ε_o', with ∂õ/∂a taken as the identity (eq. (8)–(9))."""
     return precisions.o * errors.o + precisions.o_prime * errors.o_prime
 
 
 def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
-    """(∂F/∂P_o, ∂F/∂P_o') = ½(ε² − 1/P) per diagonal element (eq. (12))."""
+    """(∂F/∂P_o, ∂F/∂P_o') = ½(ε² − 1/P) per diagonal element (eq. (11))."""
     if log_det:
         return (
             0.5 * (errors.o * errors.o - 1.0 / precisions.o),
@@ -132,12 +132,12 @@ def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions,
 
 
 def gradient_tau_inv(errors: PredictionErrors, precisions: Precisions, belief: Belief, mu_d):
-    """∂F/∂τ⁻¹ = −P_μ ε_μ (μ_d − μ) + P_μ' ε_μ' μ' per diagonal element (eq. (13), corrected)."""
+    """∂F/∂τ⁻¹ = −P_μ ε_μ (μ_d − μ) + P_μ' ε_μ' μ' per diagonal element (eq. (12), corrected)."""
     return -precisions.mu * errors.mu * (mu_d - belief.mu) + precisions.mu_prime * errors.mu_prime * belief.mu_prime
 
 
 def belief_rate(errors: PredictionErrors, precisions: Precisions, belief: Belief, tau_inv, kappa_mu) -> Belief:
-    """dμ̃/dt = Dμ̃ − κ_μ ∂F/∂μ̃ (eq. (8)); D shifts (μ, μ', μ'') to (μ', μ'', 0)."""
+    """dμ̃/dt = Dμ̃ − κ_μ ∂F/∂μ̃ (eq. (6)–(7)); D shifts (μ, μ', μ'') to (μ', μ'', 0)."""
     d_mu, d_mu_p, d_mu_pp = gradient_belief(errors, precisions, tau_inv)
     return Belief(
         mu=belief.mu_prime - kappa_mu * d_mu,
@@ -147,18 +147,18 @@ def belief_rate(errors: PredictionErrors, precisions: Precisions, belief: Belief
 
 
 def action_rate(errors: PredictionErrors, precisions: Precisions, kappa_a):
-    """da/dt = −κ_a (P_o ε_o + P_o' ε_o') (eq. (10))."""
+    """da/dt = −κ_a (P_o ε_o + P_o' ε_o') (eq. (9))."""
     return -kappa_a * gradient_action(errors, precisions)
 
 
 def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kappa_sigma, *, log_det: bool = True):
-    """(dP_o/dt, dP_o'/dt) = −κ_σ ∂F/∂P (eq. (12))."""
+    """(dP_o/dt, dP_o'/dt) = −κ_σ ∂F/∂P (eq. (11))."""
     g_o, g_op = gradient_sensory_precision(errors, precisions, log_det=log_det)
     return -kappa_sigma * g_o, -kappa_sigma * g_op
 
 
 def tau_inv_rate(errors: PredictionErrors, precisions: Precisions, belief: Belief, mu_d, kappa_tau):
-    """dτ⁻¹/dt = −κ_τ ∂F/∂τ⁻¹ (eq. (13))."""
+    """dτ⁻¹/dt = −κ_τ ∂F/∂τ⁻¹ (eq. (12))."""
     return -kappa_tau * gradient_tau_inv(errors, precisions, belief, mu_d)
 
 

@@ -13,7 +13,7 @@ LEARNABLE = ("tau", "sensory_precision")
 @TemplateSystem.define("HyperparameterLearner_")
 def HyperparameterLearner_(T):
     class Impl(LeafSystem_[T], NamedParameters):
-        """Precision and temporal-parameter updates, paper eq. (12)–(13) (corrected).
+        """Precision and temporal-parameter updates, paper eq. (11)–(12) (corrected).
 
         .. pydrake_system::
 

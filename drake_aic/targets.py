@@ -5,7 +5,8 @@ import numpy as np
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
 from pydrake.trajectories import PiecewisePolynomial
 
-# Pick-and-place goals of the baseline AIC (rad), REFERENCE.md §4.
+# Pick-and-place goals of the baseline AIC (rad): mu_dCenter, mu_dRight, mu_dRelease of cpezzato/active_inference,
+# AICpandapickplace.cpp, rounded to 1e-4 rad.
 PANDA_GOALS = {
     "center": np.array([0.0345, -0.1678, -0.0003, -1.7453, 0.0091, 1.5659, 0.8246]),
     "right": np.array([0.1509, 0.2359, -0.4589, -2.4479, 0.0600, 2.6241, 0.4504]),

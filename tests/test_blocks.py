@@ -2,7 +2,7 @@
 
 Each block gets FixValue'd inputs (n = 2 joints, different numbers per joint)
 and its one-step discrete update is compared with the forward-Euler update of
-REFERENCE.md §2 written out here, joint by joint, in plain Python floats:
+docs/equations.md §3 written out here, joint by joint, in plain Python floats:
 
     μ ← μ + h(μ' − κ_μ ∂F/∂μ)   μ' ← μ' + h(μ'' − κ_μ ∂F/∂μ')   μ'' ← μ'' − hκ_μ ∂F/∂μ''
     a ← clip(a − hκ_a(P_o ε_o + P_o' ε_o'), ±limit)

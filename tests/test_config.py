@@ -190,7 +190,7 @@ def test_tau_inverse_zero_accepted():
 
 
 def test_shipped_msd_scenario_has_the_papers_numbers():
-    """REFERENCE.md §3 (the authors' published script)."""
+    """The paper §IV-C and the authors' script (MoBaioumy/active_inference_panda_paper, examples/mass_spring_damper/main.py)."""
     s = load_scenario("msd")
     assert (s.msd.mass, s.msd.stiffness, s.msd.damping) == (1.0, 1.0, 0.1)
     assert s.initial_position == [-0.5] and s.initial_velocity == [-1.0]

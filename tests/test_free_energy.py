@@ -1,6 +1,6 @@
 """The free-energy model (drake_aic.free_energy) against independent references.
 
-* F itself against a closed form written here from REFERENCE.md §2.
+* F itself against a closed form written here from docs/equations.md §1.
 * Every gradient against the derivative of F taken by pydrake's AutoDiffXd
   (forward-mode, exact to rounding), at random points (n = 3 joints, positive
   precisions, and β = τ⁻¹ = 0 included).
@@ -39,7 +39,7 @@ def random_point(seed, beta_zero):
 
 
 def closed_form_F(p, log_det=True):
-    """F = ½ Σ_j Σ_i (P_i ε_i² − ln P_i), written out joint by joint from REFERENCE.md §2."""
+    """F = ½ Σ_j Σ_i (P_i ε_i² − ln P_i), written out joint by joint from docs/equations.md §1."""
     total = 0.0
     for j in range(N):
         e_o = p["o"][j] - p["mu"][j]
@@ -170,7 +170,7 @@ def test_gradient_action_matches_autodiff(point):
 
 
 def test_gradients_match_reference_formulas(point):
-    """The printed (corrected) formulas of REFERENCE.md §2, typed in here."""
+    """The corrected formulas of docs/equations.md §2, typed in here."""
     p = point
     b = p["tau_inv"]
     e_o, e_op = p["o"] - p["mu"], p["o_prime"] - p["mu_prime"]
@@ -192,7 +192,7 @@ def test_gradients_match_reference_formulas(point):
 
 
 def test_rates_are_minus_kappa_times_gradients(point):
-    """The update laws of REFERENCE.md §2 (gradient flow), from AutoDiff gradients."""
+    """The update laws of docs/equations.md §3 (gradient flow), from AutoDiff gradients."""
     p = point
     grad = autodiff_gradient(p)
     belief, errors, precisions = library_terms(p)

@@ -1,4 +1,4 @@
-"""The paper's Panda experiments (Baioumy et al. 2021, §VI): Tables I–III, Fig. 7, docs/results.md.
+"""The paper's Panda experiments (Baioumy et al. 2021, §VI): Tables I–III, Fig. 6, docs/results.md.
 
 ``drake-aic reproduce panda --out docs/results`` (or ``python -m
 drake_aic.experiments.panda --out docs/results``) runs every experiment from the
@@ -57,7 +57,7 @@ from dataclasses import dataclass
 import numpy as np
 
 # --------------------------------------------------------------------------- the paper
-# MAE (rad) of the real robot, REFERENCE.md §4 (= the paper's Tables I, II and III):
+# MAE (rad) of the real robot, the paper's Tables I, II and III (Baioumy et al. 2021, §VI):
 # case → (no updates, updating τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹).
 PAPER_TABLE_I = {0.1: (0.028, 0.028), 0.3: (0.088, 0.025), 0.5: (0.118, 0.032)}  # Σ_μ⁻¹ (× I)
 PAPER_TABLE_II = {2.0: (0.091, 0.025), 3.0: (0.123, 0.032)}  # τ⁻¹ (× I)
@@ -73,7 +73,8 @@ LEARN = "learn=[tau, sensory_precision]"
 KAPPA_SIGMA_GRID = (0.1, 1.0, 10.0)
 KAPPA_TAU_GRID = (0.01, 0.1, 1.0, 10.0)
 KAPPA_TAU_FIRST = 1.0
-# The baseline AIC of Pezzato et al. (RA-L 2020), published real-robot settings (REFERENCE.md §4).
+# The baseline AIC of Pezzato et al. (RA-L 2020), its published real-robot settings: cpezzato/active_inference,
+# AICpandapickplace.cpp (var_mu = 5, var_muprime = 10, var_q = var_qdot = 1, k_mu = 11.67, k_a = 200).
 BASELINE = (
     "tau_inv=1",
     "log_det_terms=false",
@@ -90,7 +91,7 @@ BASELINE_KAPPA_A_GAZEBO = 700.0  # the baseline's Gazebo κ_a: one extra run sho
 PD_ZETA = 1.0  # damping ratio of the PD rule
 MATCH_TOLERANCE = 0.01  # |MAE / target − 1| at which a gain search stops
 MAX_SEARCH_STEPS = 8  # evaluations after the two bracket ends
-# Fig. 7: the step from home to the goal that moves every joint (Center moves only
+# Fig. 6: the step from home to the goal that moves every joint (Center moves only
 # joints 2 and 4 by more than 0.04 rad), at Σ_μ⁻¹ = 0.3 I.
 FIG7_SIGMA_MU_INV = 0.3
 FIG7_GOAL = "release"
@@ -436,7 +437,7 @@ def _plt():
 
 
 def plot_step_response(run_without, run_with, path, *, title=None):
-    """The paper's Fig. 7: every joint's step response without and with updates, target dashed."""
+    """The paper's Fig. 6: every joint's step response without and with updates, target dashed."""
     plt = _plt()
     n = run_without.scenario.num_joints
     fig, axes = plt.subplots(2, 4, figsize=(15, 6.5), sharex=True)
@@ -627,7 +628,7 @@ def _learn(kappa_sigma, kappa_tau):
 
 
 def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, quick: bool = False) -> None:
-    """Runs Tables I–III and Fig. 7, writes the PNGs and ``panda_results.json`` into
+    """Runs Tables I–III and Fig. 6, writes the PNGs and ``panda_results.json`` into
     ``out_dir`` and the report ``markdown_path``. ``quick`` shortens everything (a
     12 s schedule, a 2 × 1 grid, 2 search steps) to check the pipeline; its report
     says so and is not the result."""
@@ -918,12 +919,12 @@ def _report(ctx) -> str:
     fig = lambda name: f"{rel}/{ctx['figures'][name]}"  # noqa: E731
     L = []
     add = L.append
-    add("# Panda experiments: Tables I–III and Fig. 7 of Baioumy et al. (ICRA 2021), simulated in Drake\n")
+    add("# Panda experiments: Tables I–III and Fig. 6 of Baioumy et al. (ICRA 2021), simulated in Drake\n")
     add(
         "Written entirely by `drake-aic reproduce panda --out docs/results` "
         "(`python -m drake_aic.experiments.panda --out docs/results`); every number below comes from "
         "the runs of that command, except the paper's own values, which are quoted from its Tables I–III "
-        "(REFERENCE.md §4). Do not edit by hand.\n"
+        "(the paper's §VI). Do not edit by hand.\n"
     )
     if ctx["quick"]:
         add("> **QUICK MODE** (`--quick`): shortened runs to check the pipeline. These are not the results.\n")
@@ -962,7 +963,7 @@ def _report(ctx) -> str:
         f"- Sensor: o = q + w, o' = q̇ + w', w ~ N(0, σ²) with σ = {_pj(base, 'noise_std')} rad (rad/s), a level "
         f"we chose (the paper gives none), seed {base.seed}.\n"
         "- **MAE** is measured on the true joint positions q: the mean over time steps and joints of |μ_d − q| "
-        "(REFERENCE.md §4; no published code computes it). The column *MAE (μ)* is the paper's printed formula "
+        "(see docs/equations.md §8; no published code computes it). The column *MAE (μ)* is the paper's printed formula "
         "taken literally, on the belief μ. Overshoot is the largest excursion past the goal after a target "
         "switch, worst over joints and segments, as a fraction of the step (steps under "
         f"{metrics.MIN_STEP * 1e3:g} mrad ignored) and in rad; a joint that barely moves (a step of a few mrad) makes "
@@ -1032,8 +1033,8 @@ def _report(ctx) -> str:
     add(f"![Tracking error per case]({fig('tables_12')})\n")
     add(_prose_tables_12(ctx, rows))
 
-    # -- Fig. 7
-    add("## Fig. 7: step response at Σ_μ⁻¹ = 0.3 I\n")
+    # -- Fig. 6
+    add("## Fig. 6: step response at Σ_μ⁻¹ = 0.3 I\n")
     f0, f1 = ctx["fig7_without"], ctx["fig7_with"]
     add(
         f"Step from home to the {FIG7_GOAL} goal (the goal that moves every joint), "
@@ -1049,10 +1050,10 @@ def _report(ctx) -> str:
     less = f1["overshoot_rad"] < f0["overshoot_rad"]
     add(
         (
-            "As in the paper's Fig. 7, updating the hyperparameters removes most of the oscillation: the overshoot "
+            "As in the paper's Fig. 6, updating the hyperparameters removes most of the oscillation: the overshoot "
             f"falls from {f0['overshoot_rad']:.4f} rad to {f1['overshoot_rad']:.4f} rad"
             if less
-            else "Unlike the paper's Fig. 7, updating the hyperparameters does not reduce the overshoot here "
+            else "Unlike the paper's Fig. 6, updating the hyperparameters does not reduce the overshoot here "
             f"({f0['overshoot_rad']:.4f} rad without, {f1['overshoot_rad']:.4f} rad with updates)"
         )
         + f", and the run {'settles' if math.isfinite(f1['settling_time']) else 'does not settle'} with updates "
@@ -1067,7 +1068,7 @@ def _report(ctx) -> str:
             else "both the sensory precisions and τ⁻¹ change.\n"
         )
     )
-    add(f"![Fig. 7]({fig('fig7')})\n")
+    add(f"![Fig. 6]({fig('fig7')})\n")
 
     # -- Table III
     add("## Table III: payloads, all controllers tuned alike with no payload\n")

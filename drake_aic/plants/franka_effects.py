@@ -131,7 +131,10 @@ class FrankaEffects:
 IDEAL = FrankaEffects()
 
 #: ``robot: franka_like``. libfranka's defaults (100 Hz filter; its rate limit is the
-#: TorqueLimiter every Panda here has), one control step of transport delay, and residual
+#: TorqueLimiter every Panda here has), which the baseline's published loop ran with
+#: (AICpandapickplace.cpp calls ``robot.control(callback)``, and include/franka/robot.h
+#: defaults to ``limit_rate = true, cutoff_frequency = kDefaultCutoffFrequency``), one
+#: control step of transport delay, and residual
 #: friction at 0.2 of Gaz et al.'s identified model. The 0.2 is an assumption, not a
 #: measurement: Franka's interface takes "gravity- and friction-compensated" torque
 #: commands, so the full identified friction (s = 1) is an upper bound and the ideal robot

@@ -1,6 +1,6 @@
 # The paper's mass-spring-damper running example (Baioumy et al. 2021, §IV-C),
 # with the numbers of the authors' published script where the paper is silent
-# (see shared REFERENCE.md §3).
+# (MoBaioumy/active_inference_panda_paper, examples/mass_spring_damper/main.py).
 plant: msd
 task: step
 controller: aic

@@ -1,5 +1,6 @@
 # The paper's Panda experiments (Baioumy et al. 2021, §VI) with its "optimally
-# tuned" AIC (REFERENCE.md §4), on the baseline's pick-and-place schedule.
+# tuned" AIC (§VI-A), on the baseline's pick-and-place schedule (cpezzato/active_inference,
+# AICpandapickplace.cpp).
 plant: panda
 task: pick_and_place
 controller: aic
