@@ -154,3 +154,32 @@ def test_franka_like_torque_path_filters_then_delays_the_controller_torque():
         y_prev, sent_prev = y, y
         simulator.AdvanceTo(t)
     assert np.abs(y_prev).max() > 0  # the controller did act
+
+
+@pytest.mark.parametrize(
+    "override, field",
+    [
+        ("robot=real", "robot"),
+        ("torque_filter_hz=1000", "torque_filter_hz"),
+        ("torque_filter_hz=0", "torque_filter_hz"),
+        ("command_delay_steps=-1", "command_delay_steps"),
+        ("command_delay_steps=0.5", "command_delay_steps"),
+        ("friction=coulomb", "friction"),
+        ("friction_residual_fraction=0.3", "friction_residual_fraction"),  # friction is none
+        ("gravity_model_error=-1", "gravity_model_error"),
+    ],
+)
+def test_bad_robot_fields_name_themselves(override, field):
+    with pytest.raises(ValueError, match=f"^{field}:"):
+        load_scenario("panda", [override])
+
+
+def test_effects_are_panda_only_and_fields_override_the_preset():
+    with pytest.raises(ValueError, match="^robot: only the panda"):
+        load_scenario("msd", ["robot=franka_like"])
+    with pytest.raises(ValueError, match="^friction: only the panda"):
+        load_scenario("msd", ["friction=identified"])
+    e = load_scenario("panda", ["robot=franka_like", "command_delay_steps=0", "friction_residual_fraction=0.5"]).franka_effects
+    assert (e.torque_filter_hz, e.command_delay_steps, e.friction, e.friction_scale) == (100.0, 0, "residual", 0.5)
+    with pytest.raises(ValueError, match="^friction_residual_fraction:"):
+        load_scenario("panda", ["robot=franka_like", "friction_residual_fraction=0"])
