@@ -85,3 +85,31 @@ def test_action_from_the_belief_before_the_update_is_another_loop():
 def test_after_update_needs_the_aic():
     with pytest.raises(ValueError, match="action_belief"):
         load_scenario("panda", ["controller=pid", "action_belief=after_update"])
+
+
+@pytest.mark.parametrize("pid_joints", [None, [True, False]])
+def test_updated_belief_port_is_the_state_the_update_writes(pid_joints):
+    """``updated_belief`` = μ̃_{k+1}, bit for bit what the periodic update stores; the port
+    changes nothing else (the same estimator without it updates to the same numbers)."""
+    from drake_aic.estimator import FreeEnergyEstimator
+
+    rng = np.random.default_rng(3)
+    n = 2
+    kwargs = dict(num_joints=n, time_step=1e-3, initial_belief=rng.normal(size=3 * n), kappa_mu=[20.0, 7.0],
+                  sigma_mu_inv=[0.3, 0.1], sigma_mu_prime_inv=[0.5, 0.2], pid_joints=pid_joints)
+    inputs = {"observation": rng.normal(size=2 * n), "target": rng.normal(size=n),
+              "sensory_precision": [1.5, 0.7, 0.5, 0.9], "tau_inverse": [1.0, 2.0]}
+    updates = []
+    for with_port in (True, False):
+        est = FreeEnergyEstimator(**kwargs, updated_belief_output=with_port)
+        context = est.CreateDefaultContext()
+        for name, value in inputs.items():
+            est.GetInputPort(name).FixValue(context, value)
+        new = est.EvalUniquePeriodicDiscreteUpdate(context).get_vector().CopyToVector()
+        updates.append(new)
+        if with_port:
+            np.testing.assert_array_equal(est.GetOutputPort("updated_belief").Eval(context), new)
+            assert not np.array_equal(new, est.GetOutputPort("belief").Eval(context))
+        else:
+            assert not est.HasOutputPort("updated_belief")
+    np.testing.assert_array_equal(updates[0], updates[1])
