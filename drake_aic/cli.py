@@ -19,12 +19,25 @@ def _print_summary(summary):
 
 
 def cmd_simulate(args):
-    from drake_aic.simulate import simulate
+    scenario = _scenario(args)
+    watched = args.meshcat or args.html or args.screenshot
+    if watched:
+        from drake_aic.viewer import ViewerConfig, simulate_watched
 
-    run = simulate(_scenario(args))
+        config = ViewerConfig(realtime_rate=0.0 if args.fast else 1.0)
+        run, _ = simulate_watched(
+            scenario, live=args.meshcat, html=args.html, screenshot=args.screenshot, config=config
+        )
+    else:
+        from drake_aic.simulate import simulate
+
+        run = simulate(scenario)
     run.save(args.out)
     _print_summary(run.summary)
-    print(f"wrote {os.path.join(args.out, 'trajectory.npz')} and {os.path.join(args.out, 'summary.json')}")
+    written = [os.path.join(args.out, "trajectory.npz"), os.path.join(args.out, "summary.json")]
+    print("wrote " + ", ".join(written + [p for p in (args.html, args.screenshot) if p]))
+    if args.meshcat and sys.stdin.isatty():
+        input("Meshcat keeps serving the replay; press Enter to quit. ")
 
 
 def cmd_diagram(args):
@@ -57,11 +70,13 @@ def cmd_demo(args):
     from drake_aic.experiments.panda import demo_scenario, plot_pick_and_place
     from drake_aic.export import export_diagram
     from drake_aic.metrics import mae
-    from drake_aic.simulate import simulate
+
+    from drake_aic.viewer import simulate_watched
 
     scenario = demo_scenario()
     print("Simulating 30 s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
-    run = simulate(scenario)
+    replay = os.path.join(args.out, "pick_and_place.html")
+    run, _ = simulate_watched(scenario, html=replay)
     run.save(args.out)
     q, target = run.data["q"], run.data["target"]
     print("\n| joint | MAE (rad) |\n|---|---|")
@@ -80,7 +95,11 @@ def cmd_demo(args):
     except RuntimeError as e:
         diagram_files = [os.path.join(args.out, "panda_diagram.dot")]
         print(e, file=sys.stderr)
-    print(f"\nwrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'summary.json')}, {figure}, " + ", ".join(diagram_files))
+    print(
+        f"\nwrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'summary.json')}, {figure}, "
+        + ", ".join(diagram_files)
+        + f", {replay} (the Meshcat replay: open it in a browser; blue ghost = belief μ, green = goal μ_d)"
+    )
 
 
 def cmd_bench(args):
@@ -101,6 +120,10 @@ def build_parser():
     p = sub.add_parser("simulate", help="run a scenario; write trajectory.npz and summary.json")
     scenario_args(p)
     p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--meshcat", action="store_true", help="watch the run live in Meshcat (prints its URL)")
+    p.add_argument("--fast", action="store_true", help="with --meshcat: do not pace the run to real time")
+    p.add_argument("--html", metavar="FILE", help="write a standalone Meshcat replay (one HTML file)")
+    p.add_argument("--screenshot", metavar="PNG", help="write a picture of the scene at the end (headless Chromium)")
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("diagram", help="export the scenario's diagram (.dot always; .svg/.png with Graphviz)")

@@ -53,6 +53,7 @@ class AicDiagram:
     scenario: Scenario
     plant_ports: PlantPorts
     loggers: dict = field(default_factory=dict)
+    ghosts: dict = field(default_factory=dict)  # the viewer's ghost plants (goal, belief), when drawn
 
     def system(self, name: str):
         return self.diagram.GetSubsystemByName(name)
@@ -232,10 +233,18 @@ def _add_zero_action(builder, scenario: Scenario):
     return builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(scenario.num_joints))).get_output_port()
 
 
-def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
-    """Builds the scenario's whole diagram, with loggers sampling every ``log_period``
-    seconds (every control step by default; ``loggers=False`` leaves them out, e.g. for
-    a readable exported diagram)."""
+def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, viewer=None) -> AicDiagram:
+    """Builds the scenario's whole diagram.
+
+    Args:
+        scenario: the experiment.
+        loggers: loggers sampling every ``log_period`` seconds (every control step by
+            default); False leaves them out, e.g. for a readable exported diagram.
+        meshcat: a ``Meshcat`` to draw the run into, with the belief and goal ghosts
+            (:func:`drake_aic.viewer.add_visualization`); None (the default) adds no
+            viewer and no drawing systems.
+        viewer: a :class:`drake_aic.viewer.ViewerConfig` (default: its defaults).
+    """
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
@@ -267,6 +276,12 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     else:
         builder.Connect(_add_zero_action(builder, s), plant_ports.actuation)
     signals.update(plant_ports.reports)
+    if meshcat is not None:
+        from drake_aic.viewer import ViewerConfig, add_visualization
+
+        ghosts = add_visualization(
+            builder, plant_ports, meshcat, config=viewer or ViewerConfig(), goal=target, belief=signals.get("belief")
+        )
 
     sinks = {}
     for name, port in signals.items() if loggers else ():
@@ -274,4 +289,6 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
         sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"aic_{s.plant}")
-    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks)
+    return AicDiagram(
+        diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks, ghosts=ghosts if meshcat else {}
+    )

@@ -76,15 +76,21 @@ def summarize(scenario: Scenario, data: dict) -> dict:
     return summary
 
 
-def simulate(scenario: Scenario) -> Run:
-    """Builds the scenario's diagram, simulates ``duration`` seconds, returns the Run."""
-    aic = build_diagram(scenario)
+def simulate(scenario: Scenario, *, meshcat=None, viewer=None) -> Run:
+    """Builds the scenario's diagram, simulates ``duration`` seconds, returns the Run.
+
+    With a ``meshcat`` the run is drawn into it (see :mod:`drake_aic.viewer`), paced by
+    ``viewer.realtime_rate`` (a :class:`~drake_aic.viewer.ViewerConfig`).
+    """
+    aic = build_diagram(scenario, meshcat=meshcat, viewer=viewer)
     context = aic.create_context()
     # Room for every sample up front: a growing log would reallocate (and briefly double).
     samples = scenario.num_steps // scenario.log_every + 2
     for logger in aic.loggers.values():
         logger.FindMutableLog(context).Reserve(samples)
     simulator = Simulator(aic.diagram, context)
+    if meshcat is not None and viewer is not None:
+        simulator.set_target_realtime_rate(viewer.realtime_rate)
     simulator.Initialize()
     simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
     data = collect(aic, context)

@@ -4,14 +4,15 @@ Run under tests/conftest.py: DRAKE_ALLOW_NETWORK=none, so nothing may be fetched
 """
 
 import gc
+import json
 import math
 import os
+import xml.etree.ElementTree as ET
+from pathlib import Path
 
 import numpy as np
 import pytest
 from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, ExtractValue, InitializeAutoDiff
-from pydrake.multibody.parsing import Parser
-from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.analysis import Simulator
 from pydrake.systems.framework import DiagramBuilder
 from pydrake.systems.primitives import VectorLogSink
@@ -25,6 +26,8 @@ from drake_aic.plants.panda import (
     make_panda_plant,
     panda_urdf_path,
 )
+from drake_aic.plants.meshes import cache_root, panda_source_dir
+from drake_aic.targets import PANDA_GOALS
 from drake_aic.plants.torque_limiter import TorqueLimiter, TorqueLimiter_, set_initial_torque
 
 # Measured with drake 1.51.1 (2 s from PANDA_HOME, zero controller torque):
@@ -77,9 +80,13 @@ def test_runs_offline():
     assert os.environ.get("DRAKE_ALLOW_NETWORK") == "none"
 
 
-def test_urdf_path():
+def test_urdf_path_is_the_converted_model_in_the_cache():
     path = panda_urdf_path()
-    assert path.endswith("panda_description/urdf/panda.urdf") and os.path.isfile(path)
+    assert path.endswith("panda.urdf") and os.path.isfile(path)
+    assert path.startswith(str(cache_root())), "converted models live in the user cache, never in the repository"
+    text = open(path).read()
+    assert ".stl" not in text and ".dae" not in text and "package://drake_aic_panda/" in text
+    assert 'type="prismatic"' not in text  # the fingers are fixed
 
 
 def test_plant_has_7_dof_and_franka_effort_limits():
@@ -102,46 +109,109 @@ def test_plant_has_7_dof_and_franka_effort_limits():
     np.testing.assert_allclose(plant.GetPositions(plant.CreateDefaultContext()), PANDA_HOME)
 
 
-def test_plant_matches_drake_urdf_parser(monkeypatch):
-    """The hand-built model equals what Drake's Parser makes of the edited URDF.
+REFERENCE = json.loads((Path(__file__).parent / "data" / "panda_reference.json").read_text())
 
-    Drake's Parser cannot even be constructed under DRAKE_ALLOW_NETWORK=none
-    (its default PackageMap registers the remote package drake_models), which is
-    why make_panda_plant does not use it. Here the variable is lifted for the
-    reference parse only; the URDF string has no package:// URI, so nothing is
-    fetched.
-    """
-    ours = make_panda_plant()
-    monkeypatch.delenv("DRAKE_ALLOW_NETWORK")
-    ref = MultibodyPlant(1e-3)
-    (model,) = Parser(ref).AddModelsFromString(P._panda_urdf_text(), "urdf")
-    monkeypatch.setenv("DRAKE_ALLOW_NETWORK", "none")
-    ref.WeldFrames(ref.world_frame(), ref.GetFrameByName("panda_link0", model))
-    ref.Finalize()
-    assert ref.num_positions() == 7
-    for name in P.PANDA_JOINT_NAMES:
-        a, b = ours.GetJointByName(name), ref.GetJointByName(name)
-        assert a.position_start() == b.position_start()
-        np.testing.assert_allclose(a.position_lower_limits(), b.position_lower_limits())
-        np.testing.assert_allclose(a.position_upper_limits(), b.position_upper_limits())
-        np.testing.assert_allclose(a.velocity_upper_limits(), b.velocity_upper_limits())
-        assert a.default_damping() == pytest.approx(b.default_damping())
-    ca, cb = ours.CreateDefaultContext(), ref.CreateDefaultContext()
-    rng = np.random.default_rng(0)
-    lo = np.array([ours.GetJointByName(n).position_lower_limits()[0] for n in P.PANDA_JOINT_NAMES])
-    hi = np.array([ours.GetJointByName(n).position_upper_limits()[0] for n in P.PANDA_JOINT_NAMES])
-    for _ in range(5):
-        q, v = rng.uniform(lo, hi), rng.normal(size=7)
-        for plant, ctx in ((ours, ca), (ref, cb)):
-            plant.SetPositionsAndVelocities(ctx, np.concatenate([q, v]))
-        np.testing.assert_allclose(ours.CalcMassMatrix(ca), ref.CalcMassMatrix(cb), atol=1e-12)
-        np.testing.assert_allclose(
-            ours.CalcGravityGeneralizedForces(ca), ref.CalcGravityGeneralizedForces(cb), atol=1e-10
-        )
-        np.testing.assert_allclose(ours.CalcBiasTerm(ca), ref.CalcBiasTerm(cb), atol=1e-10)
-        X_a = ours.GetFrameByName("panda_hand_tcp").CalcPoseInWorld(ca)
-        X_b = ref.GetFrameByName("panda_hand_tcp").CalcPoseInWorld(cb)
-        np.testing.assert_allclose(X_a.GetAsMatrix4(), X_b.GetAsMatrix4(), atol=1e-12)
+
+def test_plant_matches_the_stored_reference_model():
+    """Joint limits, damping, effort limits, mass, and M(q), τ_g(q), C(q, v)v and the
+    link frames at 6 states equal the values stored in tests/data/panda_reference.json
+    (made with the earlier hand-built loader, which was itself checked against Drake's
+    Parser; see its "source" entry)."""
+    plant = make_panda_plant()
+    for i, name in enumerate(P.PANDA_JOINT_NAMES):
+        joint, ref = plant.GetJointByName(name), REFERENCE["joints"][name]
+        assert joint.position_start() == joint.velocity_start() == i
+        assert joint.position_lower_limits()[0] == ref["lower"] and joint.position_upper_limits()[0] == ref["upper"]
+        assert joint.velocity_upper_limits()[0] == ref["velocity"] and joint.default_damping() == ref["damping"]
+        assert plant.get_joint_actuator(plant.GetJointActuatorIndices()[i]).effort_limit() == ref["effort"]
+    model = plant.GetModelInstanceByName("panda")
+    mass = sum(plant.get_body(b).default_mass() for b in plant.GetBodyIndices(model))
+    assert mass == pytest.approx(REFERENCE["total_mass"], rel=1e-15)
+    context = plant.CreateDefaultContext()
+    for state in REFERENCE["states"]:
+        plant.SetPositionsAndVelocities(context, np.concatenate([state["q"], state["v"]]))
+        np.testing.assert_allclose(plant.CalcMassMatrix(context), state["mass_matrix"], rtol=1e-13, atol=1e-14)
+        np.testing.assert_allclose(plant.CalcGravityGeneralizedForces(context), state["gravity"], rtol=1e-13, atol=1e-12)
+        np.testing.assert_allclose(plant.CalcBiasTerm(context), state["bias"], rtol=1e-13, atol=1e-12)
+        for frame, X in state["frames"].items():
+            pose = plant.GetFrameByName(frame).CalcPoseInWorld(context).GetAsMatrix34()
+            np.testing.assert_allclose(pose, X, atol=1e-14, err_msg=frame)
+
+
+def _panda_with_geometry():
+    builder = DiagramBuilder()
+    ports = add_panda(builder)
+    diagram = builder.Build()
+    return diagram, ports, diagram.GetSubsystemByName("scene_graph")
+
+
+def test_geometry_is_registered_and_filtered_as_the_srdf_says():
+    diagram, ports, scene_graph = _panda_with_geometry()
+    plant, inspector = ports.plant, scene_graph.model_inspector()
+    for i in range(8):
+        body = plant.GetBodyByName(f"panda_link{i}")
+        assert len(plant.GetVisualGeometriesForBody(body)) >= 1
+        assert len(plant.GetCollisionGeometriesForBody(body)) == 1
+    assert plant.GetCollisionGeometriesForBody(plant.GetBodyByName("panda_hand"))
+    srdf = ET.parse(panda_source_dir() / "srdf" / "panda.srdf").getroot()
+    for pair in srdf.iter("disable_collisions"):
+        a, b = (plant.GetCollisionGeometriesForBody(plant.GetBodyByName(pair.get(k))) for k in ("link1", "link2"))
+        for ga in a:
+            for gb in b:
+                assert inspector.CollisionFiltered(ga, gb), (pair.get("link1"), pair.get("link2"))
+    # Some pairs can collide: link1 and the hand are not filtered.
+    link1 = plant.GetCollisionGeometriesForBody(plant.GetBodyByName("panda_link1"))[0]
+    hand = plant.GetCollisionGeometriesForBody(plant.GetBodyByName("panda_hand"))[0]
+    assert not inspector.CollisionFiltered(link1, hand)
+    # The nominal plant of the gravity compensation has no geometry and is owned by the diagram.
+    assert diagram.HasSubsystemNamed("nominal_plant")
+    assert not make_panda_plant().geometry_source_is_registered()
+
+
+def test_no_task_goal_puts_the_arm_in_self_collision():
+    diagram, ports, scene_graph = _panda_with_geometry()
+    context = diagram.CreateDefaultContext()
+    plant_context = ports.plant.GetMyMutableContextFromRoot(context)
+    query_context = scene_graph.GetMyContextFromRoot(context)
+    inspector = scene_graph.model_inspector()
+    for name, q in [("home", PANDA_HOME), *PANDA_GOALS.items()]:
+        ports.plant.SetPositions(plant_context, q)
+        query = scene_graph.get_query_output_port().Eval(query_context)
+        assert not query.HasCollisions(), name
+        nearest = min(query.ComputeSignedDistancePairwiseClosestPoints(1.0), key=lambda d: d.distance)
+        assert nearest.distance > 0.05, (name, inspector.GetName(nearest.id_A), inspector.GetName(nearest.id_B))
+    # The query does see collisions: some random configurations within the joint limits collide.
+    found = False
+    lower = np.array([ports.plant.GetJointByName(n).position_lower_limits()[0] for n in P.PANDA_JOINT_NAMES])
+    upper = np.array([ports.plant.GetJointByName(n).position_upper_limits()[0] for n in P.PANDA_JOINT_NAMES])
+    for q in np.random.default_rng(1).uniform(lower, upper, size=(200, 7)):
+        ports.plant.SetPositions(plant_context, q)
+        if scene_graph.get_query_output_port().Eval(query_context).HasCollisions():
+            found = True
+            break
+    assert found, "no random configuration collides: the collision geometry is not being queried"
+
+
+def test_nominal_plant_survives_garbage_collection():
+    def make():
+        builder = DiagramBuilder()
+        add_panda(builder)
+        return builder.Build()
+
+    diagram = make()
+    gc.collect()
+    context = diagram.CreateDefaultContext()
+    gravity = diagram.GetSubsystemByName("gravity_compensation")
+    tau = gravity.get_output_port().Eval(gravity.GetMyContextFromRoot(context))
+    assert np.all(np.isfinite(tau)) and np.abs(tau).max() > 1.0  # -τ_g at PANDA_HOME
+
+
+def test_conversion_failure_names_the_cache_folder(tmp_path, monkeypatch):
+    blocker = tmp_path / "not_a_folder"
+    blocker.write_text("")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(blocker))
+    with pytest.raises(RuntimeError, match="not_a_folder.*XDG_CACHE_HOME"):
+        panda_urdf_path()
 
 
 def test_payload_is_a_mass_at_the_tcp():

@@ -6,7 +6,9 @@ actuated joints the same way.
 """
 
 from dataclasses import dataclass, field
+from typing import Callable, Optional
 
+from pydrake.geometry import SceneGraph
 from pydrake.multibody.plant import MultibodyPlant
 from pydrake.systems.framework import InputPort, OutputPort
 
@@ -22,6 +24,14 @@ class PlantPorts:
         num_joints: n, the number of controlled joints.
         reports: extra output ports worth logging (e.g. torque-limit counts),
             by name.
+        scene_graph: the SceneGraph holding the plant's geometry.
+        make_ghost: ``make_ghost(scene_graph, name, rgba)`` registers a visual-only
+            copy of the plant's moving parts with ``scene_graph`` and returns its
+            finalized MultibodyPlant (n positions, never simulated), for drawing a
+            belief or a goal beside the real plant (see :mod:`drake_aic.viewer`).
+        draw_extras: ``draw_extras(builder, meshcat, publish_period)`` sets the
+            plant's camera and adds what else it draws when watched (the
+            mass-spring-damper's spring).
     """
 
     plant: MultibodyPlant
@@ -29,3 +39,6 @@ class PlantPorts:
     state: OutputPort
     num_joints: int
     reports: dict[str, OutputPort] = field(default_factory=dict)
+    scene_graph: Optional[SceneGraph] = None
+    make_ghost: Optional[Callable[..., MultibodyPlant]] = None
+    draw_extras: Optional[Callable[..., None]] = None

@@ -1,61 +1,52 @@
-"""A simulated Franka Emika Panda (7 DoF arm) as Drake systems, built offline.
+"""A simulated Franka Emika Panda (7 DoF arm) as Drake systems, loaded by Drake's Parser.
 
 The model
 ---------
-The kinematics and inertias come from the Panda URDF shipped by the PyPI package
-``example-robot-data`` (its Panda part is franka_ros's Apache-2.0 description);
-see :func:`panda_urdf_path`. Nothing is downloaded and Drake's ``Parser`` is not
-used: in drake 1.51.1 merely *constructing* a ``Parser`` raises under
-``DRAKE_ALLOW_NETWORK=none`` (its default PackageMap registers the remote
-package ``drake_models`` and fails fast when networking is denied and the
-package is not in the download cache). Instead the URDF is read with
-``xml.etree`` and its links and joints are added one by one the way Drake's
-URDF parser adds them (a test checks the result against ``Parser`` on the same
-edited URDF: same mass matrix, gravity and bias terms, limits, damping and
-frames). What differs from the URDF:
+The kinematics, inertias and meshes come from the Panda URDF shipped by the PyPI
+package ``example-robot-data`` (its Panda part is franka_ros's Apache-2.0
+description). :func:`drake_aic.plants.meshes.panda_description` converts its meshes
+once into a user cache folder (Drake refuses the ``.stl`` collision meshes) and
+writes the URDF that Drake's ``Parser`` loads through a PackageMap entry, offline
+(:func:`drake_aic.network.offline_parser`). What differs from the URDF as shipped:
 
-* no ``<collision>`` or ``<visual>`` geometry is added. Drake refuses the
-  ``.stl`` collision meshes and cannot draw the ``.dae`` visual meshes (both
-  are ``package://`` URIs). **What is lost:** the plant has no geometry at all,
-  so there is no contact (no self-collision, no collision with a table or an
-  object; the arm moves through everything) and nothing to show in Meshcat or
-  any other visualiser beyond frames. The SceneGraph added with the plant is
-  empty. Inertias are unaffected (they come from ``<inertial>``), so free-space
-  dynamics are complete.
-* the two prismatic finger joints are welded (fingers fixed to the hand at zero
-  opening; their masses stay on the hand), and ``<mimic>`` and
-  ``<safety_controller>`` are ignored. The plant has exactly 7 DoF
-  (nq = nv = 7), one per arm joint, in the order panda_joint1 ... panda_joint7
-  (:data:`PANDA_JOINT_NAMES`). The joints keep the URDF's position and velocity
-  limits and its small viscous damping (0.003 N·m·s/rad); Drake's discrete
-  solver enforces the position limits. The default joint angles are
-  :data:`PANDA_HOME` (the URDF's zero lies outside joint 4's limits).
-* ``panda_link0`` is welded to the world; gravity is on (Drake's default,
-  -9.81 m/s² along world z).
+* the two prismatic finger joints are fixed (fingers closed, their masses on the
+  hand). The plant has exactly 7 DoF (nq = nv = 7), one per arm joint, in the order
+  panda_joint1 ... panda_joint7 (:data:`PANDA_JOINT_NAMES`). The joints keep the
+  URDF's position and velocity limits and its small viscous damping
+  (0.003 N·m·s/rad); Drake's discrete solver enforces the position limits. The
+  default joint angles are :data:`PANDA_HOME` (the URDF's zero lies outside joint
+  4's limits).
+* the meshes are Wavefront OBJ copies of the shipped ones: visual meshes with their
+  materials, collision meshes (Drake uses their convex hulls). Collisions between
+  link pairs that the model's SRDF declares unable to collide (MoveIt's
+  ``disable_collisions``: adjacent, never or always in contact) are filtered, as a
+  MoveIt user of this description would have them. The tasks stay in free space:
+  ``tests/test_panda_plant.py`` checks with SceneGraph's query that no task goal puts
+  the arm in self-collision.
+* ``panda_link0`` is welded to the world; gravity is on (-9.81 m/s² along world z).
 
 The URDF has no transmissions, so a :class:`JointActuator` is added to each arm
 joint with Franka's published effort limits :data:`PANDA_EFFORT_LIMITS`
-(87, 87, 87, 87, 12, 12, 12 N·m).
+(87, 87, 87, 87, 12, 12, 12 N·m). Geometry is registered only when the plant has a
+SceneGraph (a plant made with a ``builder``); the nominal plant of the gravity
+compensation has none. The dynamics equal those of the earlier hand-built loader to
+the last digit (``tests/data/panda_reference.json``).
 
 Effort limits in Drake 1.51: the discrete MultibodyPlant itself clamps the
-actuation input of every JointActuator to ``±effort_limit()`` (with or without
-PD gains, SAP and TAMSI alike; the ``net_actuation`` output reports the clamped
-value). This was checked by experiment with drake 1.51.1: a 1000 N·m request on
-joint 7 is applied as 12 N·m. It follows Drake's change "Enforce effort limits
-in all plant modes" (RobotLocomotion/drake#24110, #24115); older Drake
-documentation says the limits are only bookkeeping unless PD controllers are
-defined. The :class:`TorqueLimiter` below clamps first anyway, so what the plant
-receives is already within limits, its clamp never acts, and the limiter's
-counts say how often the limits were reached.
+actuation input of every JointActuator to ``±effort_limit()`` (Drake's "Enforce
+effort limits in all plant modes", RobotLocomotion/drake#24110, #24115). The
+:class:`TorqueLimiter` clamps first anyway, so what the plant receives is already
+within limits, its clamp never acts, and the limiter's counts say how often the
+limits were reached.
 
 Payload
 -------
 ``payload_mass > 0`` adds a body named ``payload``: a solid sphere of that mass
 and 1 cm radius (a near point mass with a tiny but valid rotational inertia,
 2/5·m·r²), welded to the flange frame ``panda_link8`` at
-:data:`PAYLOAD_OFFSET_IN_FLANGE` = 0.1034 m along the flange z axis. That is the
-hand's TCP (``panda_hand_tcp``), between the fingertips, where a grasped object
-sits. Only the *true* plant carries the payload.
+:data:`PAYLOAD_OFFSET_IN_FLANGE` = 0.1034 m along the flange z axis: the hand's TCP
+(``panda_hand_tcp``), between the fingertips, where a grasped object sits. It is
+drawn as a 4 cm orange sphere (visual only). Only the *true* plant carries it.
 
 Gravity compensation (what :func:`add_panda` builds)
 ----------------------------------------------------
@@ -68,54 +59,40 @@ user's torque; :func:`add_panda` models that::
 
 ``gravity_compensation`` is ``InverseDynamics(nominal_plant, kGravityCompensation)``,
 whose output is ``-τ_g(q)`` of a *nominal* model: a second plant built by
-:func:`make_panda_plant` with no payload. It does not know the payload, so a
-payload is an uncompensated disturbance (it makes the arm sag), as in the
-paper's payload experiment. Without a payload and with zero controller torque
-the arm holds still: the measured drift over 2 s at ``PANDA_HOME`` is 0.0 rad
-(the compensation cancels gravity exactly in floating point).
+:func:`make_panda_plant` with no payload and no geometry, owned by the diagram
+through a ``SharedPointerSystem`` named ``nominal_plant``. It does not know the
+payload, so a payload is an uncompensated disturbance (it makes the arm sag), as
+in the paper's payload experiment. Without a payload and with zero controller
+torque the arm holds still (drift over 2 s at ``PANDA_HOME``: 0.0 rad).
 
 The torque limiter (Franka's published limits: effort 87/12 N·m, rate
-1000 N·m/s) acts on the *sum*, i.e. on the total joint torque command. Its
-initial "last torque" is, by default, set at ``Simulator.Initialize()`` to the
-gravity compensation torque at the initial state (an initialization event
-reading the ``initial_torque`` input, wired to ``gravity_compensation``), so an
-arm starting at rest is not rate-limited on its first step: a zero controller
-torque gives exactly the gravity torque from t = 0, and the controller's own
-torque then ramps up at most at the rate limit from there, as on the robot,
-where the user torque starts from zero. Pass ``initial_torque=`` to
-:func:`add_panda` to fix it instead, or call :func:`set_initial_torque` after
+1000 N·m/s; :mod:`drake_aic.plants.torque_limiter`) acts on the *sum*, i.e. on the
+total joint torque command. Its initial "last torque" is, by default, set at
+``Simulator.Initialize()`` to the gravity compensation torque at the initial state
+(an initialization event reading the ``initial_torque`` input, wired to
+``gravity_compensation``), so an arm starting at rest is not rate-limited on its
+first step. Pass ``initial_torque=`` to :func:`add_panda` to fix it instead, or
+call :func:`~drake_aic.plants.torque_limiter.set_initial_torque` after
 ``Simulator.Initialize()``.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import math
-import re
-import sys
-import sysconfig
 import xml.etree.ElementTree as ET
-from pathlib import Path
 
 import numpy as np
-from pydrake.math import RigidTransform, RollPitchYaw
-from pydrake.multibody.plant import (
-    AddMultibodyPlant,
-    ApplyMultibodyPlantConfig,
-    MultibodyPlant,
-    MultibodyPlantConfig,
-)
-from pydrake.multibody.tree import (
-    FixedOffsetFrame_,
-    RevoluteJoint_,
-    RotationalInertia,
-    SpatialInertia,
-    WeldJoint_,
-)
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, Sphere
+from pydrake.math import RigidTransform
+from pydrake.multibody.plant import AddMultibodyPlant, ApplyMultibodyPlantConfig, MultibodyPlant, MultibodyPlantConfig
+from pydrake.multibody.tree import SpatialInertia
 from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import DiagramBuilder
-from pydrake.systems.primitives import Adder
+from pydrake.systems.primitives import Adder, SharedPointerSystem
+
+from drake_aic.network import offline_parser
 from drake_aic.plants import PlantPorts
+from drake_aic.plants.meshes import PACKAGE, panda_description, panda_source_dir
 from drake_aic.plants.torque_limiter import PANDA_TORQUE_RATE_LIMIT, TorqueLimiter, _as_float, check_time_step
 
 __all__ = [
@@ -125,6 +102,7 @@ __all__ = [
     "PANDA_MAX_PAYLOAD",
     "PAYLOAD_OFFSET_IN_FLANGE",
     "add_panda",
+    "make_panda_ghost",
     "make_panda_plant",
     "panda_urdf_path",
 ]
@@ -148,121 +126,49 @@ PAYLOAD_OFFSET_IN_FLANGE = np.array([0.0, 0.0, 0.1034])
 PAYLOAD_OFFSET_IN_FLANGE.flags.writeable = False
 
 _PAYLOAD_RADIUS = 0.01  # m; sphere radius giving the payload a tiny rotational inertia
+_PAYLOAD_DRAWN_RADIUS = 0.04  # m; the sphere drawn for it (visual only)
 _FLANGE_FRAME = "panda_link8"
-_URDF_RELATIVE = Path("cmeel.prefix/share/example-robot-data/robots/panda_description/urdf/panda.urdf")
 
 
 # --------------------------------------------------------------------------- model
 
 
 def panda_urdf_path() -> str:
-    """Path of ``panda.urdf`` inside the installed ``example-robot-data`` package.
+    """Path of the Drake-ready ``panda.urdf`` (converted meshes; see :mod:`~drake_aic.plants.meshes`)."""
+    return str(panda_description() / "panda.urdf")
 
-    Looks in the package's installed file list (``importlib.metadata``), then in
-    the interpreter's site-packages directories and ``sys.path``.
 
-    Raises:
-        FileNotFoundError: if the package (or the file) is not installed.
+def _add_panda_model(plant: MultibodyPlant, urdf: str = "panda.urdf", *, name: str | None = None, rgba=None):
+    """Parses the converted Panda into ``plant`` (offline) and welds link0 to the world.
+
+    ``name`` renames the model instance; ``rgba`` draws every visual in that colour.
     """
-    candidates: list[Path] = []
-    try:
-        dist = importlib.metadata.distribution("example-robot-data")
-        for f in dist.files or ():
-            if str(f).replace("\\", "/").endswith(str(_URDF_RELATIVE)):
-                candidates.append(Path(dist.locate_file(f)))
-    except importlib.metadata.PackageNotFoundError:
-        pass
-    roots = [sysconfig.get_paths().get(k) for k in ("purelib", "platlib")] + list(sys.path)
-    candidates += [Path(r) / _URDF_RELATIVE for r in roots if r]
-    for c in candidates:
-        if c.is_file():
-            return str(c.resolve())
-    raise FileNotFoundError(
-        "panda.urdf not found: install the PyPI package 'example-robot-data' "
-        f"(expected <site-packages>/{_URDF_RELATIVE.as_posix()})"
-    )
-
-
-def _panda_urdf_text() -> str:
-    """The Panda URDF text edited for Drake's Parser: no meshes, fingers welded.
-
-    Not used to build the plant (Drake's ``Parser`` cannot be constructed under
-    ``DRAKE_ALLOW_NETWORK=none``, see the module doc); kept so that tests can
-    check :func:`make_panda_plant` against Drake's own URDF parser.
-    """
-    text = Path(panda_urdf_path()).read_text()
-    text = re.sub(r"<collision\b.*?</collision>", "", text, flags=re.S)
-    text = re.sub(r"<visual\b.*?</visual>", "", text, flags=re.S)
-    text = re.sub(r"<safety_controller\b[^>]*/>", "", text)
-    text = re.sub(r"<mimic\b[^>]*/>", "", text)
-    text, n_fingers = re.subn(
-        r'(<joint\s+name="panda_finger_joint[12]"\s+type=)"prismatic"', r'\1"fixed"', text
-    )
-    if n_fingers != 2 or "package://" in text:
-        raise RuntimeError(f"unexpected panda.urdf layout at {panda_urdf_path()}")
-    return text
-
-
-def _floats(text: str | None, default: str) -> np.ndarray:
-    return np.array([float(v) for v in (text if text is not None else default).split()])
-
-
-def _origin(element) -> RigidTransform:
-    """X_PC of a URDF <origin> child of ``element`` (identity if absent)."""
-    o = element.find("origin") if element is not None else None
-    if o is None:
-        return RigidTransform()
-    return RigidTransform(RollPitchYaw(_floats(o.get("rpy"), "0 0 0")), _floats(o.get("xyz"), "0 0 0"))
-
-
-def _link_inertia(link) -> SpatialInertia:
-    """The link's spatial inertia about its frame origin, expressed in its frame."""
-    inertial = link.find("inertial")
-    if inertial is None:
-        return SpatialInertia.Zero()
-    mass = float(inertial.find("mass").get("value"))
-    if mass == 0.0:  # massless frames (panda_link8, panda_hand_tcp)
-        return SpatialInertia.Zero()
-    X_BBi = _origin(inertial)
-    i = {k: float(inertial.find("inertia").get(k, "0")) for k in ("ixx", "iyy", "izz", "ixy", "ixz", "iyz")}
-    I_BiBcm_Bi = RotationalInertia(i["ixx"], i["iyy"], i["izz"], i["ixy"], i["ixz"], i["iyz"])
-    I_BBcm_B = I_BiBcm_Bi.ReExpress(X_BBi.rotation())
-    return SpatialInertia.MakeFromCentralInertia(mass, X_BBi.translation(), I_BBcm_B)
-
-
-def _add_panda_model(plant: MultibodyPlant):
-    """Adds the Panda from the URDF's kinematics and inertias, as Drake's URDF
-    parser would (frames, limits, damping), but with no geometry, the finger
-    joints welded, and no Parser (hence no PackageMap and no network)."""
-    root = ET.parse(panda_urdf_path()).getroot()
-    model = plant.AddModelInstance("panda")
-    bodies = {
-        link.get("name"): plant.AddRigidBody(link.get("name"), model, _link_inertia(link))
-        for link in root.findall("link")
-    }
-    for joint in root.findall("joint"):
-        name, kind = joint.get("name"), joint.get("type")
-        parent = bodies[joint.find("parent").get("link")]
-        child = bodies[joint.find("child").get("link")]
-        X_PJ = _origin(joint)
-        if kind == "fixed" or name.startswith("panda_finger_joint"):
-            plant.AddJoint(WeldJoint_[float](name, parent.body_frame(), child.body_frame(), X_PJ))
-            continue
-        if kind != "revolute":
-            raise RuntimeError(f"unexpected joint type {kind!r} for {name} in {panda_urdf_path()}")
-        frame_on_parent = plant.AddFrame(FixedOffsetFrame_[float](f"{name}_parent", parent.body_frame(), X_PJ))
-        dynamics = joint.find("dynamics")
-        damping = float(dynamics.get("damping", "0")) if dynamics is not None else 0.0
-        revolute = plant.AddJoint(
-            RevoluteJoint_[float](
-                name, frame_on_parent, child.body_frame(), _floats(joint.find("axis").get("xyz"), "1 0 0"), damping
-            )
-        )
-        limit = joint.find("limit")
-        revolute.set_position_limits([float(limit.get("lower"))], [float(limit.get("upper"))])
-        velocity = float(limit.get("velocity"))
-        revolute.set_velocity_limits([-velocity], [velocity])
+    folder = panda_description()
+    parser = offline_parser(plant)
+    parser.package_map().Add(PACKAGE, str(folder))
+    if rgba is None:
+        (model,) = parser.AddModels(file_name=str(folder / urdf))
+    else:
+        tree = ET.parse(folder / urdf)
+        for visual in tree.getroot().iter("visual"):
+            ET.SubElement(ET.SubElement(visual, "material"), "color", rgba=" ".join(f"{c:g}" for c in rgba))
+        (model,) = parser.AddModelsFromString(ET.tostring(tree.getroot(), encoding="unicode"), "urdf")
+    if name is not None:
+        plant.RenameModelInstance(model, name)
+    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", model))
     return model
+
+
+def _filter_srdf_collisions(plant: MultibodyPlant, scene_graph, model) -> None:
+    """Excludes the link pairs the model's SRDF lists under <disable_collisions>."""
+    srdf = ET.parse(panda_source_dir() / "srdf" / "panda.srdf").getroot()
+    declaration = CollisionFilterDeclaration()
+    for pair in srdf.iter("disable_collisions"):
+        a, b = (plant.GetBodyByName(pair.get(k), model) for k in ("link1", "link2"))
+        declaration.ExcludeBetween(
+            GeometrySet(plant.GetCollisionGeometriesForBody(a)), GeometrySet(plant.GetCollisionGeometriesForBody(b))
+        )
+    scene_graph.collision_filter_manager().Apply(declaration)
 
 
 def _check_payload(payload_mass) -> float:
@@ -278,19 +184,20 @@ def _check_payload(payload_mass) -> float:
 def make_panda_plant(
     *, time_step: float = 1e-3, payload_mass: float = 0.0, builder: DiagramBuilder | None = None
 ) -> MultibodyPlant:
-    """Builds the finalized 7-DoF Panda MultibodyPlant (discrete, offline).
+    """Builds the finalized 7-DoF Panda MultibodyPlant (discrete), with Drake's Parser.
 
     Args:
         time_step: the plant's discrete period (s), > 0.
         payload_mass: mass (kg) of a payload welded at the hand's TCP, in
             [0, 3]; 0 adds no payload body.
-        builder: if given, the plant (and a SceneGraph, with no geometry) is
-            added to it with ``AddMultibodyPlant``, under the name ``plant``.
+        builder: if given, the plant and a SceneGraph are added to it with
+            ``AddMultibodyPlant`` (names ``plant``, ``scene_graph``) and the meshes
+            are registered (visual and collision, SRDF collision filters applied);
+            without one the plant has no geometry.
 
     Returns:
         The finalized plant: nq = nv = 7, 7 JointActuators with effort limits
         :data:`PANDA_EFFORT_LIMITS`, link0 welded to the world, gravity on.
-        Drake 1.51's discrete plant clamps actuation to those limits itself.
 
     Raises:
         ValueError: bad ``time_step`` or ``payload_mass`` (the message names it).
@@ -299,29 +206,52 @@ def make_panda_plant(
     m = _check_payload(payload_mass)
     # Live (unsampled) output ports: every block and the plant read the same pre-step state at t_k.
     config = MultibodyPlantConfig(time_step=h, use_sampled_output_ports=False)
+    scene_graph = None
     if builder is not None:
-        plant, _ = AddMultibodyPlant(config, builder)
+        plant, scene_graph = AddMultibodyPlant(config, builder)
     else:
         plant = MultibodyPlant(time_step=h)
         ApplyMultibodyPlantConfig(config, plant)
     model = _add_panda_model(plant)
-    plant.WeldFrames(plant.world_frame(), plant.GetFrameByName("panda_link0", model))
     for name, limit, q_home in zip(PANDA_JOINT_NAMES, PANDA_EFFORT_LIMITS, PANDA_HOME):
         joint = plant.GetJointByName(name, model)
         joint.set_default_angle(float(q_home))
         plant.AddJointActuator(name, joint, float(limit))
     if m > 0.0:
-        payload = plant.AddRigidBody(
-            "payload", model, SpatialInertia.SolidSphereWithMass(m, _PAYLOAD_RADIUS)
-        )
+        payload = plant.AddRigidBody("payload", model, SpatialInertia.SolidSphereWithMass(m, _PAYLOAD_RADIUS))
         plant.WeldFrames(
-            plant.GetFrameByName(_FLANGE_FRAME, model),
-            payload.body_frame(),
-            RigidTransform(PAYLOAD_OFFSET_IN_FLANGE),
+            plant.GetFrameByName(_FLANGE_FRAME, model), payload.body_frame(), RigidTransform(PAYLOAD_OFFSET_IN_FLANGE)
         )
+        if scene_graph is not None:
+            plant.RegisterVisualGeometry(
+                payload, RigidTransform(), Sphere(_PAYLOAD_DRAWN_RADIUS), "payload", [1.0, 0.55, 0.0, 1.0]
+            )
     plant.Finalize()
-    assert plant.num_positions() == plant.num_velocities() == plant.num_actuators() == 7
+    if scene_graph is not None:
+        _filter_srdf_collisions(plant, scene_graph, model)
+    if not plant.num_positions() == plant.num_velocities() == plant.num_actuators() == 7:
+        raise RuntimeError(f"expected a 7-DoF Panda from {panda_urdf_path()}, got nq = {plant.num_positions()}")
     return plant
+
+
+def make_panda_ghost(scene_graph, name: str, rgba) -> MultibodyPlant:
+    """A visual-only Panda registered with ``scene_graph`` under model instance ``name``.
+
+    Not part of the dynamics: the caller feeds its joint angles to the SceneGraph
+    through a ``MultibodyPositionToGeometryPose``. It is drawn with the coarse
+    collision meshes, every one in ``rgba`` (translucent when its alpha is below 1),
+    and has no proximity geometry, so no query or contact ever sees it.
+    """
+    plant = MultibodyPlant(time_step=0.0)
+    plant.RegisterAsSourceForSceneGraph(scene_graph)
+    _add_panda_model(plant, "panda_ghost.urdf", name=name, rgba=rgba)
+    plant.Finalize()
+    return plant
+
+
+def _set_camera(builder, meshcat, publish_period) -> None:
+    """Looks at the arm from its front right, a little above the shoulder."""
+    meshcat.SetCameraPose([1.15, -0.95, 0.85], [0.3, 0.0, 0.4])
 
 
 # ------------------------------------------------------------------------ assembly
@@ -336,10 +266,11 @@ def add_panda(
 ) -> PlantPorts:
     """Adds the Panda with gravity compensation and Franka's torque limits to ``builder``.
 
-    Systems added (by name): ``plant`` (true plant, with the payload, plus a
-    geometry-free ``scene_graph``), ``gravity_compensation`` (InverseDynamics in
-    gravity-compensation mode on a payload-free nominal plant, fed by the true
-    plant's state), ``torque_sum`` (Adder: input 0 = controller torque, input
+    Systems added (by name): ``plant`` (true plant, with the payload) and its
+    ``scene_graph`` (the meshes), ``nominal_plant`` (a ``SharedPointerSystem`` owning
+    the payload-free, geometry-free nominal plant), ``gravity_compensation``
+    (InverseDynamics in gravity-compensation mode on the nominal plant, fed by the
+    true plant's state), ``torque_sum`` (Adder: input 0 = controller torque, input
     1 = gravity compensation) and ``torque_limiter`` (:class:`TorqueLimiter`,
     between the sum and the plant's actuation input).
 
@@ -365,12 +296,12 @@ def add_panda(
     nominal = make_panda_plant(time_step=h, payload_mass=0.0)
     n = plant.num_actuators()
 
-    gravity = InverseDynamics(nominal, InverseDynamics.InverseDynamicsMode.kGravityCompensation)
-    # pydrake's InverseDynamics keeps only a C++ pointer to its plant (no
-    # keep-alive): without this reference the nominal plant is garbage
-    # collected and the first evaluation segfaults.
-    gravity._nominal_plant = nominal
-    builder.AddNamedSystem("gravity_compensation", gravity)
+    # InverseDynamics keeps only a pointer to its plant: the diagram owns the nominal plant
+    # (never call SharedPointerSystem.get() on it: pydrake 1.51 hands the value out once).
+    builder.AddNamedSystem("nominal_plant", SharedPointerSystem(nominal))
+    gravity = builder.AddNamedSystem(
+        "gravity_compensation", InverseDynamics(nominal, InverseDynamics.InverseDynamicsMode.kGravityCompensation)
+    )
     torque_sum = builder.AddNamedSystem("torque_sum", Adder(2, n))
     limiter = builder.AddNamedSystem(
         "torque_limiter",
@@ -393,6 +324,9 @@ def add_panda(
         actuation=torque_sum.get_input_port(0),
         state=plant.get_state_output_port(),
         num_joints=n,
+        scene_graph=builder.GetSubsystemByName("scene_graph"),
+        make_ghost=make_panda_ghost,
+        draw_extras=_set_camera,
         reports={
             "torque_limit_counts": limiter.get_limit_counts_output_port(),
             "torque_command": limiter.get_torque_output_port(),

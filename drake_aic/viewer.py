@@ -1,0 +1,168 @@
+"""Watch a run in Meshcat: the plant, the belief μ and the goal μ_d, live or as a replay.
+
+:func:`add_visualization` adds to a diagram Drake's ``MeshcatVisualizer`` on the
+plant's SceneGraph and two *ghosts*, visual-only copies of the plant drawn
+translucent beside the real one:
+
+* the **belief** (blue): joint angles μ, the first n entries of the estimator's
+  ``belief`` port, so a person sees the estimate and not only the motion;
+* the **goal** (green): the ``target`` μ_d.
+
+Each ghost is a finalized MultibodyPlant that is never simulated: it is registered
+with the same SceneGraph as a geometry source, owned by the diagram through a
+``SharedPointerSystem``, and posed by a ``MultibodyPositionToGeometryPose`` fed from
+the port. Its geometries have only the illustration role, so neither contact nor any
+query ever sees them, and a diagram built without a viewer has none of these systems
+(no cost per step). A plant may draw more (``PlantPorts.draw_extras``): the
+mass-spring-damper's spring, stretched between the wall and the block.
+
+A standalone replay: :func:`record` starts Meshcat's recording before the run and
+:func:`write_replay` writes ``Meshcat.StaticHtml()``: one HTML file with the viewer
+script inlined and the meshes embedded, which a browser opens with no network.
+"""
+
+from __future__ import annotations
+
+import os
+import tempfile
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.geometry import MeshcatVisualizer, MeshcatVisualizerParams, Role
+from pydrake.systems.primitives import MatrixGain, SharedPointerSystem
+from pydrake.systems.rendering import MultibodyPositionToGeometryPose
+
+__all__ = ["BELIEF_RGBA", "GOAL_RGBA", "ViewerConfig", "add_visualization", "record", "write_replay"]
+
+#: Colours of the ghosts (RGBA): the belief μ in blue, the goal μ_d in green, both translucent.
+BELIEF_RGBA = (0.25, 0.5, 1.0, 0.35)
+GOAL_RGBA = (0.2, 0.85, 0.3, 0.3)
+
+
+@dataclass(frozen=True)
+class ViewerConfig:
+    """How a run is shown.
+
+    Attributes:
+        publish_period: seconds between drawn frames (also the replay's frame period).
+        realtime_rate: pace of a live run (1 = real time, 0 = as fast as it goes).
+    """
+
+    publish_period: float = 1.0 / 32.0
+    realtime_rate: float = 1.0
+
+    def __post_init__(self):
+        if not (np.isfinite(self.publish_period) and self.publish_period > 0):
+            raise ValueError(f"publish_period: {self.publish_period!r} is out of range; allowed: 0 < period < inf (s)")
+        if not (np.isfinite(self.realtime_rate) and self.realtime_rate >= 0):
+            raise ValueError(f"realtime_rate: {self.realtime_rate!r} is out of range; allowed: 0 <= rate < inf")
+
+
+def add_visualization(builder, plant_ports, meshcat, *, config: ViewerConfig, goal=None, belief=None) -> dict:
+    """Adds the MeshcatVisualizer, the goal and belief ghosts, and (msd) the spring.
+
+    Args:
+        builder: the DiagramBuilder holding the plant.
+        plant_ports: the plant's PlantPorts (its ``scene_graph`` and ``make_ghost``).
+        meshcat: the ``Meshcat`` to draw into (see :func:`drake_aic.network.local_meshcat`).
+        config: publish period and pace.
+        goal: output port of μ_d (n), or None for no goal ghost.
+        belief: output port of the belief [μ; μ'; μ''] (3n), or None for no belief ghost.
+
+    Returns:
+        The ghost plants by name (``goal``, ``belief``). The diagram owns them (a
+        ``SharedPointerSystem`` named ``<name>_ghost`` each); use these references rather
+        than ``SharedPointerSystem.get()``, which pydrake 1.51 answers only once.
+    """
+    ghosts = {}
+    scene_graph, n = plant_ports.scene_graph, plant_ports.num_joints
+    if scene_graph is None or plant_ports.make_ghost is None:
+        raise ValueError("this plant has no geometry to draw (PlantPorts.scene_graph / make_ghost are unset)")
+    for name, port, rgba, select in (
+        ("goal", goal, GOAL_RGBA, np.eye(n)),
+        ("belief", belief, BELIEF_RGBA, np.hstack([np.eye(n), np.zeros((n, 2 * n))])),
+    ):
+        if port is None:
+            continue
+        ghost = ghosts[name] = plant_ports.make_ghost(scene_graph, name, rgba)
+        builder.AddNamedSystem(f"{name}_ghost", SharedPointerSystem(ghost))
+        angles = builder.AddNamedSystem(f"{name}_angles", MatrixGain(select))
+        to_pose = builder.AddNamedSystem(f"{name}_to_pose", MultibodyPositionToGeometryPose(ghost))
+        builder.Connect(port, angles.get_input_port())
+        builder.Connect(angles.get_output_port(), to_pose.get_input_port())
+        builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(ghost.get_source_id()))
+    params = MeshcatVisualizerParams()
+    params.role = Role.kIllustration
+    params.publish_period = config.publish_period
+    MeshcatVisualizer.AddToBuilder(builder, scene_graph, meshcat, params).set_name("meshcat_visualizer")
+    meshcat.SetProperty("/Axes", "visible", False)  # the world triad hides the plant's base
+    if plant_ports.draw_extras is not None:
+        plant_ports.draw_extras(builder, meshcat, config.publish_period)
+    return ghosts
+
+
+def record(meshcat, *, config: ViewerConfig, live: bool) -> None:
+    """Starts recording a replay; ``live`` also draws every frame in open browsers."""
+    meshcat.StartRecording(frames_per_second=1.0 / config.publish_period, set_visualizations_while_recording=live)
+
+
+def write_replay(meshcat, path: str) -> str:
+    """Publishes the recording and writes the standalone replay to ``path`` (atomically)."""
+    meshcat.PublishRecording()
+    html = meshcat.StaticHtml()
+    folder = os.path.dirname(os.path.abspath(path))
+    os.makedirs(folder, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".replay-", suffix=".html", dir=folder)
+    try:
+        with os.fdopen(fd, "w", encoding="utf-8") as f:
+            f.write(html)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+    return path
+
+
+def simulate_watched(scenario, *, live: bool = False, html: str | None = None, screenshot: str | None = None,
+                     config: ViewerConfig = ViewerConfig()):
+    """Simulates ``scenario`` drawn into a local Meshcat; returns ``(run, meshcat)``.
+
+    Args:
+        scenario: the experiment.
+        live: serve the run to browsers while it simulates (the URL goes to stderr),
+            paced by ``config.realtime_rate``; otherwise it runs as fast as it goes.
+        html: write the standalone replay there.
+        screenshot: write a PNG of the scene at the end of the run there (headless
+            Chromium, :func:`drake_aic.browser.screenshot`).
+        config: frame period and pace.
+    """
+    import sys
+    from dataclasses import replace
+
+    from drake_aic.network import local_meshcat
+    from drake_aic.simulate import simulate
+
+    meshcat = local_meshcat()
+    if live:
+        print(f"Meshcat is serving the run at {meshcat.web_url()}", file=sys.stderr)
+    else:
+        config = replace(config, realtime_rate=0.0)
+    record(meshcat, config=config, live=live or screenshot is not None)
+    run = simulate(scenario, meshcat=meshcat, viewer=config)
+    if screenshot is not None:
+        from drake_aic.browser import screenshot as take
+
+        with tempfile.TemporaryDirectory(prefix="drake-aic-frame-") as folder:
+            page = os.path.join(folder, "last_frame.html")
+            with open(page, "w", encoding="utf-8") as f:
+                f.write(meshcat.StaticHtml())
+            take(page, screenshot)
+    if html is not None:
+        write_replay(meshcat, html)
+    else:
+        meshcat.PublishRecording()
+    return run, meshcat

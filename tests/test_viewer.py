@@ -1,0 +1,117 @@
+"""Meshcat: the viewer changes nothing in a run, the ghosts show the belief and the goal,
+the replay is one standalone file, and a real (headless) browser draws the arm from it."""
+
+import os
+
+import numpy as np
+import pytest
+from drake_aic.browser import find_chromium, screenshot
+from drake_aic.config import load_scenario
+from drake_aic.diagram import build_diagram
+from drake_aic.network import local_meshcat
+from drake_aic.simulate import simulate
+from drake_aic.targets import PANDA_GOALS
+from drake_aic.viewer import ViewerConfig, simulate_watched
+
+
+@pytest.fixture(scope="module")
+def meshcat():
+    return local_meshcat()
+
+
+def test_local_meshcat_leaves_the_network_policy_as_it_was(meshcat):
+    assert os.environ["DRAKE_ALLOW_NETWORK"] == "none"
+    assert meshcat.web_url().startswith("http://localhost:")
+
+
+def test_watching_changes_nothing_in_the_run(meshcat):
+    scenario = load_scenario("msd", ["duration=1", "tau_inv=3"])
+    plain = simulate(scenario)
+    watched = simulate(scenario, meshcat=meshcat, viewer=ViewerConfig(realtime_rate=0.0))
+    assert plain.data.keys() == watched.data.keys()
+    for name in plain.data:
+        np.testing.assert_array_equal(plain.data[name], watched.data[name], err_msg=name)
+
+
+@pytest.mark.parametrize("plant", ["msd", "panda"])
+def test_ghosts_are_posed_from_the_goal_and_the_belief(plant, meshcat):
+    aic = build_diagram(load_scenario(plant), loggers=False, meshcat=meshcat)
+    for name in ("goal_ghost", "belief_ghost", "goal_to_pose", "belief_to_pose", "meshcat_visualizer"):
+        assert aic.diagram.HasSubsystemNamed(name), name
+    context = aic.create_context()
+    scene_graph = aic.plant_ports.scene_graph
+    query = scene_graph.get_query_output_port().Eval(scene_graph.GetMyContextFromRoot(context))
+    inspector = scene_graph.model_inspector()
+    real = aic.plant_ports.plant
+    goal = PANDA_GOALS["center"] if plant == "panda" else np.array(aic.scenario.target)
+    belief = aic.system("estimator").GetOutputPort("belief").Eval(aic.system("estimator").GetMyContextFromRoot(context))
+    check = real.CreateDefaultContext()
+    last_link = "panda_hand" if plant == "panda" else "mass"
+    for ghost_name, angles in (("goal", goal), ("belief", belief[: aic.scenario.num_joints])):
+        ghost = aic.ghosts[ghost_name]
+        body = ghost.GetBodyByName(last_link)
+        X_ghost = query.GetPoseInWorld(ghost.GetBodyFrameIdOrThrow(body.index()))
+        real.SetPositions(check, angles)
+        X_real = real.GetBodyByName(last_link).EvalPoseInWorld(check)
+        np.testing.assert_allclose(X_ghost.GetAsMatrix4(), X_real.GetAsMatrix4(), atol=1e-12)
+        for geometry in inspector.GetGeometries(ghost.GetBodyFrameIdOrThrow(body.index())):
+            assert inspector.GetProximityProperties(geometry) is None  # never seen by contact or queries
+            assert inspector.GetIllustrationProperties(geometry) is not None
+    # The goal ghost is elsewhere than the arm at the start (it shows where the arm is sent).
+    goal_ghost = aic.ghosts["goal"]
+    X_goal = query.GetPoseInWorld(goal_ghost.GetBodyFrameIdOrThrow(goal_ghost.GetBodyByName(last_link).index()))
+    X_arm = real.GetBodyByName(last_link).EvalPoseInWorld(real.GetMyContextFromRoot(context))
+    assert np.linalg.norm(X_goal.translation() - X_arm.translation()) > 0.05
+
+
+def test_no_viewer_no_drawing_systems():
+    aic = build_diagram(load_scenario("panda"), loggers=False)
+    names = [aic.diagram.GetSystems()[i].get_name() for i in range(len(aic.diagram.GetSystems()))]
+    assert not [n for n in names if "ghost" in n or "meshcat" in n or "to_pose" in n]
+
+
+@pytest.fixture(scope="module")
+def panda_replay(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("replay")
+    html = folder / "panda.html"
+    run, _ = simulate_watched(load_scenario("panda", ["duration=0.3"]), html=str(html))
+    assert run.summary["torque_finite"]
+    return html
+
+
+def test_replay_is_one_standalone_file(panda_replay):
+    text = panda_replay.read_text()
+    assert text.lstrip().lower().startswith("<!doctype html") or text.lstrip().startswith("<html")
+    assert "<script src=" not in text.replace(" ", "").replace("'", '"')  # no external script
+    assert 'src="http' not in text and "src='http" not in text
+    assert os.path.getsize(panda_replay) > 5e6  # the meshes are embedded (about 20 MiB)
+
+
+def _require_chromium():
+    if find_chromium() is None:
+        reason = "no Chromium on PATH: scripts/setup installs the Debian package chromium where apt is usable"
+        if os.environ.get("CI"):
+            pytest.fail(reason + " (CI must run the browser test)")
+        pytest.skip(reason)
+
+
+def test_headless_chromium_draws_the_arm_from_the_replay(panda_replay, tmp_path):
+    _require_chromium()
+    empty_page = tmp_path / "empty.html"
+    empty = local_meshcat()
+    empty.SetProperty("/Axes", "visible", False)
+    empty.SetCameraPose([1.15, -0.95, 0.85], [0.3, 0.0, 0.4])  # the Panda's camera (plants/panda.py)
+    empty_page.write_text(empty.StaticHtml())
+    from PIL import Image
+
+    shots = {}
+    for name, page in (("arm", panda_replay), ("empty", empty_page)):
+        png = screenshot(str(page), str(tmp_path / f"{name}.png"), width=640, height=480, wait_ms=2000)
+        shots[name] = np.asarray(Image.open(png).convert("RGB"), dtype=float)
+    arm, blank = shots["arm"], shots["empty"]
+    assert arm.shape == blank.shape == (480, 640, 3)
+    region = (slice(120, 400), slice(200, 440))  # where the arm stands in that camera's view
+    differs = np.abs(arm[region] - blank[region]).max(axis=2) > 40
+    assert differs.mean() > 0.05, f"only {differs.mean():.1%} of the arm's region differs from an empty scene"
+    corners = np.abs(arm[:40, :40] - blank[:40, :40]).max()
+    assert corners < 40, "the background should be the same in both"
