@@ -85,3 +85,10 @@ def test_diagram_dot_is_deterministic():
     a = export.diagram_dot(build_diagram(load_scenario("msd"), loggers=False).diagram)
     b = export.diagram_dot(build_diagram(load_scenario("msd"), loggers=False).diagram)
     assert a == b
+
+
+def test_simulate_writes_a_meshcat_replay(tmp_path):
+    replay = tmp_path / "msd.html"
+    code = main(["simulate", "msd", "--set", "duration=0.2", "--out", str(tmp_path / "out"), "--html", str(replay)])
+    assert code == 0 and replay.stat().st_size > 100_000
+    assert (tmp_path / "out" / "summary.json").is_file()
