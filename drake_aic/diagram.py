@@ -34,6 +34,7 @@ from pydrake.systems.primitives import (
     MatrixGain,
     PassThrough,
     RandomSource,
+    SharedPointerSystem,
     ZeroOrderHold,
 )
 from pydrake.common import RandomDistribution
@@ -55,6 +56,7 @@ class AicDiagram:
     scenario: Scenario
     plant_ports: PlantPorts
     loggers: dict = field(default_factory=dict)
+    ghosts: dict = field(default_factory=dict)  # the viewer's ghost plants (goal, belief), when drawn
 
     def system(self, name: str):
         return self.diagram.GetSubsystemByName(name)
@@ -249,7 +251,9 @@ def add_inverse_dynamics_controller(builder, scenario: Scenario, plant_ports: Pl
     controller = builder.AddNamedSystem(
         "controller", InverseDynamicsController(model, kp=kp, ki=ki, kd=kd, has_reference_acceleration=False)
     )
-    controller._model_plant = model  # keep the model alive as long as the controller (pydrake holds a C++ pointer)
+    if model is not plant_ports.plant:
+        # The controller keeps only a pointer to its model: the diagram owns it (as the Panda's nominal plant).
+        builder.AddNamedSystem("controller_model", SharedPointerSystem(model))
     builder.Connect(_add_desired_state(builder, n, target), controller.get_input_port_desired_state())
     builder.Connect(observation, controller.get_input_port_estimated_state())
     return controller
@@ -281,10 +285,18 @@ def _add_zero_action(builder, scenario: Scenario):
     return builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(scenario.num_joints))).get_output_port()
 
 
-def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
-    """Builds the scenario's whole diagram, with loggers sampling every ``log_period``
-    seconds (every control step by default; ``loggers=False`` leaves them out, e.g. for
-    a readable exported diagram)."""
+def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, viewer=None) -> AicDiagram:
+    """Builds the scenario's whole diagram.
+
+    Args:
+        scenario: the experiment.
+        loggers: loggers sampling every ``log_period`` seconds (every control step by
+            default); False leaves them out, e.g. for a readable exported diagram.
+        meshcat: a ``Meshcat`` to draw the run into, with the belief and goal ghosts
+            (:func:`drake_aic.viewer.add_visualization`); None (the default) adds no
+            viewer and no drawing systems.
+        viewer: a :class:`drake_aic.viewer.ViewerConfig` (default: its defaults).
+    """
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
@@ -319,6 +331,12 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     else:
         builder.Connect(_add_zero_action(builder, s), plant_ports.actuation)
     signals.update(plant_ports.reports)
+    if meshcat is not None:
+        from drake_aic.viewer import ViewerConfig, add_visualization
+
+        ghosts = add_visualization(
+            builder, plant_ports, meshcat, config=viewer or ViewerConfig(), goal=target, belief=signals.get("belief")
+        )
 
     sinks = {}
     for name, port in signals.items() if loggers else ():
@@ -326,4 +344,6 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
         sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"aic_{s.plant}")
-    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks)
+    return AicDiagram(
+        diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks, ghosts=ghosts if meshcat else {}
+    )
