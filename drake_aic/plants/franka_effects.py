@@ -134,18 +134,21 @@ IDEAL = FrankaEffects()
 #: TorqueLimiter every Panda here has), which the baseline's published loop ran with
 #: (AICpandapickplace.cpp calls ``robot.control(callback)``, and include/franka/robot.h
 #: defaults to ``limit_rate = true, cutoff_frequency = kDefaultCutoffFrequency``), one
-#: control step of transport delay, and residual
-#: friction at 0.2 of Gaz et al.'s identified model. The 0.2 is an assumption, not a
-#: measurement: Franka's interface takes "gravity- and friction-compensated" torque
-#: commands, so the full identified friction (s = 1) is an upper bound and the ideal robot
-#: (s = 0) a lower one; no published number says how much the compensation leaves. 0.2
-#: leaves 0.06–0.26 N·m of Coulomb-like torque per joint, the size of an imperfect
-#: model-based compensation, and is meant to be varied by the ablation.
+#: control step of transport delay, and residual friction at s = 0.75 of Gaz et al.'s
+#: identified model. No published number says how much of it the robot's own
+#: compensation removes, so s is bracketed by two facts. Franka's FCI documentation
+#: (overview) describes its torque interface as gravity- and friction-compensated, so
+#: s < 1 if Gaz et al.'s τ_f is the whole friction. And the baseline's published loop ran stably on the robot under
+#: these libfranka defaults, which in this simulation needs s ≥ 0.5625: with the 100 Hz
+#: filter and one step of delay the baseline is unstable at s = 0.5 and stable at
+#: 0.5625, 0.625, 0.75 and 1 (MAE 0.0878 at each, as on the ideal robot). 0.75 is the
+#: middle of [0.5625, 1]. The Coulomb-like level it leaves, s·φ1/2, is 0.11–0.48 N·m per
+#: joint. The ablation is meant to vary it.
 FRANKA_LIKE = FrankaEffects(
     torque_filter_hz=LIBFRANKA_DEFAULT_CUTOFF_HZ,
     command_delay_steps=1,
     friction="residual",
-    friction_residual_fraction=0.2,
+    friction_residual_fraction=0.75,
 )
 
 #: ``robot:`` presets by name.
