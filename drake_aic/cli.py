@@ -1,39 +1,95 @@
-"""The ``drake-aic`` command line: simulate, diagram, reproduce, demo, bench."""
+"""The ``drake-aic`` command line: simulate, diagram, reproduce, demo, bench.
+
+Exit codes: 0 a complete run (or a command that did its work), 1 an internal error (with
+its traceback), 2 a user mistake (one line on stderr naming the file, field or option and
+what is allowed; no traceback), 3 a diagram written only as .dot (Graphviz missing),
+4 a run that diverged, 5 a run stopped by a fault, 130 / 143 a run interrupted by
+SIGINT / SIGTERM (its logs saved). See the README, "Runs, statuses and exit codes".
+"""
 
 import argparse
 import json
 import os
+import signal
 import sys
+import warnings
 
-from drake_aic.config import PLANTS, load_scenario
+from drake_aic.config import PLANTS, ScenarioWarning, json_safe, load_scenario
 
 REPO_DIAGRAMS = "diagrams"
+EXIT_CODES = {"complete": 0, "diverged": 4, "fault_stopped": 5}
+DEMO_FILES = ("trajectory.npz", "summary.json", "pick_and_place.png", "panda_diagram.svg", "panda_diagram.dot")
+
+
+class UserError(Exception):
+    """A mistake in what the user asked for: reported in one line, exit code 2."""
+
+
+def _as_user_error(function, *args, **kwargs):
+    """``function(...)``, its ValueError (the project's "bad input" error) made a UserError."""
+    try:
+        return function(*args, **kwargs)
+    except ValueError as e:
+        raise UserError(str(e)) from None
 
 
 def _scenario(args):
-    return load_scenario(args.plant, args.set, config_file=args.config)
+    return _as_user_error(load_scenario, args.plant, args.set, config_file=args.config)
 
 
 def _print_summary(summary):
-    print(json.dumps({k: v for k, v in summary.items() if k != "config"}, indent=2))
+    print(json.dumps(json_safe({k: v for k, v in summary.items() if k != "config"}), indent=2, allow_nan=False))
+
+
+def _exit_code(status: str, signum) -> int:
+    """The exit code of a finished run; a signal that arrived while saving is reported too."""
+    if status == "interrupted":
+        return 128 + (signum or signal.SIGINT)
+    if signum is not None:
+        print(f"drake-aic: {signal.Signals(signum).name} received while saving; the run was saved first", file=sys.stderr)
+        return 128 + signum
+    return EXIT_CODES[status]
+
+
+def _report_status(run):
+    if run.status != "complete":
+        print(f"drake-aic: run {run.status}: {run.summary['message']}", file=sys.stderr)
+
+
+def _simulate(scenario, quiet: bool):
+    from drake_aic.simulate import RunTooLarge, simulate
+
+    try:
+        return simulate(scenario, progress=not quiet)
+    except RunTooLarge as e:
+        raise UserError(str(e)) from None
 
 
 def cmd_simulate(args):
-    from drake_aic.simulate import simulate
+    from drake_aic.outputs import check_out_dir
+    from drake_aic.simulate import stop_on_signals
 
-    run = simulate(_scenario(args))
-    run.save(args.out)
+    scenario = _scenario(args)
+    _as_user_error(check_out_dir, args.out)
+    with stop_on_signals() as received:
+        run = _simulate(scenario, args.quiet)
+        run.save(args.out)
     _print_summary(run.summary)
-    print(f"wrote {os.path.join(args.out, 'trajectory.npz')} and {os.path.join(args.out, 'summary.json')}")
+    print(f"wrote {os.path.join(args.out, 'trajectory.npz')} and {os.path.join(args.out, 'summary.json')} (status {run.status})")
+    _report_status(run)
+    return _exit_code(run.status, received())
 
 
 def cmd_diagram(args):
     from drake_aic.diagram import build_diagram
     from drake_aic.export import export_diagram
+    from drake_aic.outputs import check_out_file
 
-    aic = build_diagram(_scenario(args), loggers=False)
+    scenario = _scenario(args)
+    _as_user_error(check_out_file, args.out)
+    aic = build_diagram(scenario, loggers=False)
     try:
-        written = export_diagram(aic.diagram, args.out, max_depth=args.max_depth)
+        written = _as_user_error(export_diagram, aic.diagram, args.out, max_depth=args.max_depth)
     except RuntimeError as e:
         print(f"wrote {os.path.splitext(args.out)[0]}.dot; {e}", file=sys.stderr)
         return 3
@@ -42,6 +98,9 @@ def cmd_diagram(args):
 
 
 def cmd_reproduce(args):
+    from drake_aic.outputs import check_out_dir
+
+    _as_user_error(check_out_dir, args.out)
     markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md" if args.plant == "msd" else "results.md")
     if args.plant == "msd":
         from drake_aic.experiments.msd import reproduce
@@ -57,12 +116,25 @@ def cmd_demo(args):
     from drake_aic.experiments.panda import demo_scenario, plot_pick_and_place
     from drake_aic.export import export_diagram
     from drake_aic.metrics import mae
-    from drake_aic.simulate import simulate
+    from drake_aic.outputs import check_out_dir, save_npz, start_run_folder, write_atomic
+    from drake_aic.simulate import stop_on_signals
 
+    _as_user_error(check_out_dir, args.out)
     scenario = demo_scenario()
     print("Simulating 30 s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
-    run = simulate(scenario)
-    run.save(args.out)
+    figure = os.path.join(args.out, "pick_and_place.png")
+    with stop_on_signals() as received:
+        run = _simulate(scenario, args.quiet)
+        # One run in the folder: the previous demo's files go first, summary.json is written last.
+        start_run_folder(args.out, DEMO_FILES)
+        save_npz(os.path.join(args.out, "trajectory.npz"), run.data)
+        write_atomic(figure, lambda tmp: plot_pick_and_place(run, tmp))
+        try:
+            diagram_files = export_diagram(build_diagram(scenario, loggers=False).diagram, os.path.join(args.out, "panda_diagram.svg"))
+        except RuntimeError as e:
+            diagram_files = [os.path.join(args.out, "panda_diagram.dot")]
+            print(e, file=sys.stderr)
+        run.write_summary(args.out)
     q, target = run.data["q"], run.data["target"]
     print("\n| joint | MAE (rad) |\n|---|---|")
     for j in range(q.shape[0]):
@@ -72,25 +144,39 @@ def cmd_demo(args):
         f"\novershoot {run.summary['overshoot']:.3f}, settling time {run.summary['settling_time']:.2f} s, "
         f"final error {run.summary['final_error']:.4f} rad, effort-limited steps {sum(run.summary.get('effort_limited_steps', [0]))}"
     )
-    figure = os.path.join(args.out, "pick_and_place.png")
-    plot_pick_and_place(run, figure)
-    diagram_files = []
-    try:
-        diagram_files = export_diagram(build_diagram(scenario, loggers=False).diagram, os.path.join(args.out, "panda_diagram.svg"))
-    except RuntimeError as e:
-        diagram_files = [os.path.join(args.out, "panda_diagram.dot")]
-        print(e, file=sys.stderr)
     print(f"\nwrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'summary.json')}, {figure}, " + ", ".join(diagram_files))
+    _report_status(run)
+    return _exit_code(run.status, received())
 
 
 def cmd_bench(args):
     from drake_aic.bench import main as bench_main
+    from drake_aic.outputs import check_out_dir
 
+    if args.out is not None:
+        _as_user_error(check_out_dir, args.out)
     return bench_main(out_dir=args.out, report=args.report, quick=args.quick, check=args.check)
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its errors in one line (exit code 2)."""
+
+    def error(self, message):
+        self.exit(2, f"{self.prog}: error: {message} (see {self.prog} --help)\n")
+
+
+def _depth(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"'{text}' is not an integer; allowed: 0, 1, 2, ...") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"{value} is negative; allowed: 0 (the diagram alone), 1, 2, ...")
+    return value
+
+
 def build_parser():
-    parser = argparse.ArgumentParser(prog="drake-aic", description="Active inference controllers as Drake systems.")
+    parser = _Parser(prog="drake-aic", description="Active inference controllers as Drake systems.")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def scenario_args(p):
@@ -98,15 +184,19 @@ def build_parser():
         p.add_argument("--config", help="YAML file whose fields override the shipped scenario")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one field (YAML value)")
 
+    def quiet_arg(p):
+        p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+
     p = sub.add_parser("simulate", help="run a scenario; write trajectory.npz and summary.json")
     scenario_args(p)
-    p.add_argument("--out", required=True, help="output folder")
+    p.add_argument("--out", required=True, help="output folder (a previous run in it is replaced)")
+    quiet_arg(p)
     p.set_defaults(func=cmd_simulate)
 
     p = sub.add_parser("diagram", help="export the scenario's diagram (.dot always; .svg/.png with Graphviz)")
     scenario_args(p)
     p.add_argument("--out", required=True, help="file: .dot, .svg or .png")
-    p.add_argument("--max-depth", type=int, default=1, help="subdiagram depth to expand (default 1)")
+    p.add_argument("--max-depth", type=_depth, default=1, help="subdiagram depth to expand (default 1)")
     p.set_defaults(func=cmd_diagram)
 
     p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd) or tables (panda)")
@@ -115,7 +205,8 @@ def build_parser():
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
-    p.add_argument("--out", default="out/demo")
+    p.add_argument("--out", default="out/demo", help="output folder (a previous demo in it is replaced)")
+    quiet_arg(p)
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
@@ -127,13 +218,23 @@ def build_parser():
     return parser
 
 
+def _show_warning(message, category, filename, lineno, file=None, line=None):
+    if issubclass(category, ScenarioWarning):
+        print(f"drake-aic: warning: {message}", file=sys.stderr)
+    else:
+        print(warnings.formatwarning(message, category, filename, lineno, line), file=sys.stderr, end="")
+
+
 def main(argv=None):
     args = build_parser().parse_args(argv)
-    try:
-        return args.func(args) or 0
-    except ValueError as e:
-        print(f"drake-aic: error: {e}", file=sys.stderr)
-        return 2
+    with warnings.catch_warnings():
+        warnings.simplefilter("default", ScenarioWarning)
+        warnings.showwarning = _show_warning
+        try:
+            return args.func(args) or 0
+        except UserError as e:
+            print(f"drake-aic: error: {e}", file=sys.stderr)
+            return 2
 
 
 if __name__ == "__main__":

@@ -9,11 +9,17 @@ as a one-element list. ``tau_inv`` accepts YAML's ``.inf`` (the PID limit) and
 Load with :func:`load_scenario`; it applies ``key=value`` overrides, parses with
 Drake's ``yaml_load_typed`` (unknown keys and wrong types are errors) and then
 validates every value, raising ``ValueError`` that names the field and the
-allowed range.
+allowed range (or the file, for a missing or malformed YAML file). Settings that
+contradict each other are refused the same way; settings that are merely unused
+(a learning bound while that quantity is not learned, a learning rate without
+learning) give a :class:`ScenarioWarning`. The README's section "Runs, statuses
+and exit codes" lists every such case.
 """
 
 import dataclasses
 import math
+import os
+import warnings
 from dataclasses import dataclass, field
 from importlib import resources
 from typing import List
@@ -26,6 +32,10 @@ from drake_aic.learner import LEARNABLE
 PLANTS = {"msd": 1, "panda": 7}
 TASKS = ("step", "pick_and_place")
 CONTROLLERS = ("aic", "pid", "pd", "none")
+
+
+class ScenarioWarning(UserWarning):
+    """A scenario setting that is accepted but has no effect (see :func:`validate`)."""
 
 
 def _list(*values):
@@ -89,6 +99,10 @@ class Scenario:
 
     payload_mass: float = 0.0  # kg, panda only
     msd: MassSpringDamper = field(default_factory=MassSpringDamper)
+
+    # Run size (issue 8): a run whose logs would take more than this many GiB (the loggers'
+    # buffers and the returned arrays) is refused before it starts; .inf lifts the limit.
+    max_log_gib: float = 2.0
 
     # ------------------------------------------------------------------
     @property
@@ -156,7 +170,9 @@ _MAY_BE_EMPTY = ("initial_mu", "initial_mu_prime", "kp", "ki", "kd")
 
 
 def json_safe(x):
-    """x with numpy scalars made Python numbers and non-finite floats made strings (JSON has no inf)."""
+    """x with numpy scalars and arrays made Python numbers and lists, and non-finite floats
+    made the strings "inf", "-inf" and "nan" (strict JSON has no spelling for them; this is
+    the one spelling every file of the project uses)."""
     if isinstance(x, dict):
         return {str(k): json_safe(v) for k, v in x.items()}
     if isinstance(x, (list, tuple)):
@@ -165,6 +181,10 @@ def json_safe(x):
         return float(x) if math.isfinite(x) else str(float(x))
     if isinstance(x, np.integer):
         return int(x)
+    if isinstance(x, np.ndarray):
+        return json_safe(x.tolist())
+    if isinstance(x, np.bool_):
+        return bool(x)
     return x
 
 
@@ -193,6 +213,13 @@ def validate(s: Scenario) -> Scenario:
     finite = np.isfinite
     _check("time_step", s.time_step, lambda v: finite(v) & (v > 0) & (v <= 0.1), "0 < time_step <= 0.1 s")
     _check("duration", s.duration, lambda v: finite(v) & (v >= s.time_step), f"time_step ({s.time_step}) <= duration < inf")
+    steps = s.duration / s.time_step
+    if abs(steps - round(steps)) > 1e-6 * max(1.0, steps):
+        below, above = math.floor(steps) * s.time_step, math.ceil(steps) * s.time_step
+        raise ValueError(
+            f"duration: {s.duration} is not a whole number of time steps ({s.time_step} s), so it would be "
+            f"rounded; allowed: a whole multiple of time_step, e.g. {below:.10g} or {above:.10g}"
+        )
     allowed = f"0 (every control step) or a whole multiple of time_step ({s.time_step} s), at most duration"
     _check("log_period", s.log_period, lambda v: finite(v) & (v >= 0) & (v <= s.duration), allowed)
     if s.log_period > 0:
@@ -250,6 +277,8 @@ def validate(s: Scenario) -> Scenario:
     for name in ("kp", "ki", "kd"):
         if getattr(s, name):
             _check(name, getattr(s, name), lambda v: finite(v) & (v >= 0), _ALLOWED[name])
+    _check_contradictions(s)
+    _check("max_log_gib", s.max_log_gib, lambda v: v > 0, "0 < max_log_gib <= .inf (GiB)")
     _check("payload_mass", s.payload_mass, lambda v: finite(v) & (v >= 0) & (v <= 3), "0 <= payload_mass <= 3 kg")
     if s.payload_mass > 0 and s.plant != "panda":
         raise ValueError("payload_mass: only the panda plant carries a payload; allowed: 0 for msd")
@@ -257,6 +286,51 @@ def validate(s: Scenario) -> Scenario:
         bound = (lambda v: finite(v) & (v > 0)) if name == "mass" else (lambda v: finite(v) & (v >= 0))
         _check(f"msd.{name}", getattr(s.msd, name), bound, "0 < mass < inf; 0 <= stiffness, damping < inf")
     return s
+
+
+def _check_contradictions(s: Scenario) -> None:
+    """Refuses settings that contradict each other; warns about settings that have no effect."""
+    for name in ("kp", "ki", "kd"):
+        if getattr(s, name) and s.controller in ("aic", "none"):
+            raise ValueError(
+                f"{name}: {getattr(s, name)} is set but controller is '{s.controller}', which does not use it; "
+                f"allowed: {name} only with controller: pid or pd (or leave {name} empty)"
+            )
+    if s.ki and s.controller == "pd" and np.any(np.asarray(s.ki, dtype=float) != 0):
+        raise ValueError(f"ki: {s.ki} is set but controller 'pd' has ki = 0; allowed: controller: pid, or no ki")
+    for what, rate in (("tau", "kappa_tau"), ("sensory_precision", "kappa_sigma")):
+        rates = np.asarray(getattr(s, rate), dtype=float)
+        if what in s.learn and not np.any(rates > 0):
+            raise ValueError(
+                f"{rate}: {rates.tolist()} with learn: [{what}] learns nothing; allowed: {rate} > 0 on at least "
+                f"one joint (e.g. --set {rate}=1), or remove {what} from learn"
+            )
+        if what not in s.learn and np.any(rates > 0):
+            _warn(f"{rate}: {rates.tolist()} has no effect: {what} is not in learn ({s.learn})")
+    if s.learn and s.controller != "aic":
+        _warn(f"learn: {s.learn} has no effect: controller '{s.controller}' has no learner (only controller: aic)")
+    if "tau" not in s.learn:
+        finite_tau = s.per_joint("tau_inv")[~s.pid_joints]
+        low = s.per_joint("tau_inv_min")[~s.pid_joints]
+        if np.any(finite_tau < low):
+            _warn(
+                f"tau_inv_min: {s.tau_inv_min} is above tau_inv ({s.tau_inv}); it bounds τ⁻¹ only while tau is "
+                "learned, so it has no effect here"
+            )
+    if "sensory_precision" not in s.learn:
+        lo, hi = s.per_joint("precision_min"), s.per_joint("precision_max")
+        for name in ("sigma_o_inv", "sigma_o_prime_inv"):
+            value = s.per_joint(name)
+            if np.any((value < lo) | (value > hi)):
+                _warn(
+                    f"precision_min ({s.precision_min}) and precision_max ({s.precision_max}) do not contain "
+                    f"{name} ({getattr(s, name)}); they bound the precisions only while sensory_precision is "
+                    "learned, so they have no effect here"
+                )
+
+
+def _warn(message: str) -> None:
+    warnings.warn(message, ScenarioWarning, stacklevel=4)
 
 
 # ----------------------------------------------------------------------
@@ -273,18 +347,64 @@ def _set_dotted(d: dict, key: str, value):
     parts = key.split(".")
     for part in parts[:-1]:
         d = d.setdefault(part, {})
+        if not isinstance(d, dict):
+            raise ValueError(f"--set {key}: '{part}' is set to a value and to sub-fields; allowed: one of them")
     d[parts[-1]] = value
+
+
+def _yaml_problem(error) -> str:
+    """PyYAML's problem text and (1-based) line and column, in one line."""
+    problem = getattr(error, "problem", None) or str(error).splitlines()[0]
+    mark = getattr(error, "problem_mark", None)
+    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else problem
+
+
+def read_yaml_file(path: str, what: str) -> dict:
+    """The top-level mapping of YAML file ``path``; ValueError naming ``what`` and the file
+    when it is missing, a folder, not YAML (with line and column) or not a mapping."""
+    import yaml
+
+    if not os.path.exists(path):
+        raise ValueError(f"{what}: '{path}' does not exist; allowed: a YAML file")
+    if os.path.isdir(path):
+        raise ValueError(f"{what}: '{path}' is a folder; allowed: a YAML file")
+    try:
+        data = yaml_load(filename=path)
+    except yaml.YAMLError as e:
+        raise ValueError(f"{what}: '{path}' is not valid YAML: {_yaml_problem(e)}") from None
+    except (OSError, UnicodeDecodeError) as e:
+        raise ValueError(f"{what}: '{path}' cannot be read ({e}); allowed: a readable YAML file") from None
+    if data is None:
+        return {}
+    if not isinstance(data, dict):
+        raise ValueError(
+            f"{what}: '{path}' holds a YAML {type(data).__name__}, not a mapping; allowed: a mapping of "
+            "scenario fields (field: value, one per line)"
+        )
+    return data
 
 
 def parse_overrides(overrides) -> dict:
     """``["kappa_a=200", "learn=[tau]", "msd.mass=2"]`` → nested dict (values parsed as YAML)."""
+    import yaml
+
     out: dict = {}
     for item in overrides or []:
-        if "=" not in item:
-            raise ValueError(f"--set: expected key=value, got '{item}'")
-        key, text = item.split("=", 1)
-        value = yaml_load(data=f"value: {text}")["value"]
-        _set_dotted(out, key.strip(), value)
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key or any(not part for part in key.split(".")):
+            raise ValueError(f"--set: expected key=value (e.g. kappa_a=200 or msd.mass=2), got '{item}'")
+        try:
+            value = yaml_load(data=f"value: {text}")["value"]
+        except yaml.YAMLError as e:
+            problem = getattr(e, "problem", None) or "not valid YAML"
+            raise ValueError(
+                f"--set {key}: '{text}' is not a valid YAML value ({problem}); allowed: e.g. 3, .inf, [1, 2] or "
+                "[tau, sensory_precision]"
+            ) from None
+        except (TypeError, KeyError):
+            raise ValueError(f"--set {key}: '{text}' is not a single YAML value; allowed: e.g. 3, .inf or [1, 2]") from None
+        _set_dotted(out, key, value)
     return out
 
 
@@ -297,45 +417,84 @@ def _merge(base: dict, extra: dict) -> dict:
 
 def scenario_from_dict(data: dict) -> Scenario:
     """Typed load through Drake's yaml_load_typed, then :func:`validate`."""
+    if not isinstance(data, dict):
+        raise ValueError(f"scenario: {data!r} is not a mapping; allowed: a mapping of scenario fields")
     data = dict(data)
     for name in _PER_JOINT:
         if name in data and data[name] is not None and not isinstance(data[name], list):
             data[name] = [data[name]]
     if "learn" in data and isinstance(data["learn"], str):
         data["learn"] = [data["learn"]]
+    _check_structure(Scenario, data, "")
     try:
         scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(data) if data else "{}")
-    except (RuntimeError, ValueError, TypeError) as e:
-        raise ValueError(_typed_load_error(data, e)) from None
+    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+        raise ValueError(_typed_load_error(Scenario, data, e, "")) from None
     return validate(scenario)
 
 
-def _typed_load_error(data: dict, error: Exception) -> str:
-    """Names the field that Drake's typed loader refused (its own message may not)."""
+def _check_structure(schema, data: dict, prefix: str) -> None:
+    """Unknown keys and non-mappings for nested dataclass fields (Drake's typed loader asserts on those)."""
+    fields = {f.name: f for f in dataclasses.fields(schema)}
     for key, value in data.items():
+        if key not in fields:
+            raise ValueError(f"{prefix}{key}: unknown field; allowed: one of {sorted(fields)}")
+        kind = fields[key].type
+        if dataclasses.is_dataclass(kind):
+            if not isinstance(value, dict):
+                raise ValueError(
+                    f"{prefix}{key}: {value!r} is not valid; allowed: a mapping with the fields "
+                    f"{[f.name for f in dataclasses.fields(kind)]} (e.g. --set {prefix}{key}.{dataclasses.fields(kind)[0].name}=1)"
+                )
+            _check_structure(kind, value, f"{prefix}{key}.")
+
+
+_TYPE_NAMES = {
+    "typing.List[float]": "a number or a list of numbers",
+    "typing.List[str]": "a list of names",
+    "<class 'float'>": "a number",
+    "<class 'int'>": "an integer",
+    "<class 'bool'>": "true or false",
+    "<class 'str'>": "a name",
+}
+
+
+def _typed_load_error(schema, data: dict, error: Exception, prefix: str) -> str:
+    """Names the (possibly nested) field that Drake's typed loader refused (its own message may not)."""
+    for key, value in data.items():
+        f = next((f for f in dataclasses.fields(schema) if f.name == key), None)
+        if f is not None and dataclasses.is_dataclass(f.type) and isinstance(value, dict):
+            message = _typed_load_error(f.type, value, error, f"{prefix}{key}.")
+            if message is not None:
+                return message
+            continue
         try:
-            yaml_load_typed(schema=Scenario, data=yaml_dump({key: value}))
-        except (RuntimeError, ValueError, TypeError) as e:
-            f = next((f for f in dataclasses.fields(Scenario) if f.name == key), None)
-            names = {"typing.List[float]": "a number or a list of numbers", "typing.List[str]": "a list of names",
-                     "<class 'float'>": "a number", "<class 'int'>": "an integer", "<class 'bool'>": "true or false",
-                     "<class 'str'>": "a name"}
-            if f is None:
-                expected = f"one of the fields {[f.name for f in dataclasses.fields(Scenario)]}"
-            else:
-                expected = names.get(str(f.type), f"a {getattr(f.type, '__name__', f.type)} mapping")
-            return f"{key}: {value!r} is not valid ({e}); allowed: {expected}"
-    return f"scenario: {error}"
+            yaml_load_typed(schema=schema, data=yaml_dump({key: value}))
+        except (RuntimeError, ValueError, TypeError, AssertionError) as e:
+            expected = _TYPE_NAMES.get(str(f.type), f"a {getattr(f.type, '__name__', f.type)}") if f else "a known field"
+            reason = str(e).splitlines()[0] if str(e) else type(e).__name__
+            return f"{prefix}{key}: {value!r} is not valid ({reason}); allowed: {expected}"
+    return None if prefix else f"scenario: {error}"
 
 
 def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None, **changes) -> Scenario:
     """Loads a shipped scenario by name (``msd``, ``panda``) or a YAML file, then merges
     ``config_file`` (YAML, any subset of fields) over it, then ``key=value`` overrides,
-    then keyword changes, and validates the result."""
-    path = scenario_path(name_or_path) if name_or_path in PLANTS else name_or_path
-    data = yaml_load(filename=path) or {}
+    then keyword changes, and validates the result.
+
+    A shipped scenario's ``plant`` cannot be changed (its gains, limits and initial state
+    belong to that plant): start from the other shipped scenario instead."""
+    shipped = name_or_path in PLANTS
+    path = scenario_path(name_or_path) if shipped else name_or_path
+    data = read_yaml_file(path, "scenario")
     if config_file is not None:
-        data = _merge(data, yaml_load(filename=config_file) or {})
+        data = _merge(data, read_yaml_file(config_file, "--config"))
     data = _merge(data, parse_overrides(overrides))
     data = _merge(data, changes)
+    if shipped and data.get("plant", name_or_path) != name_or_path:
+        raise ValueError(
+            f"plant: '{data.get('plant')}' would run the shipped '{name_or_path}' scenario (its gains, limits and "
+            f"initial state) on another plant; allowed: plant: {name_or_path}, or start from the "
+            f"'{data.get('plant')}' scenario (drake-aic simulate {data.get('plant')} ...)"
+        )
     return scenario_from_dict(data)

@@ -8,7 +8,9 @@
     learner.sensory_precision ─► estimator, controller;  learner.tau_inverse ─► estimator
     estimator.prior_precision ─► learner
 
-Subsystem names: ``plant``, ``sensor``, ``target``, ``estimator``,
+Subsystem names: ``plant``, ``sensor``, ``observation_guard`` (a
+:class:`~drake_aic.finite_guard.FiniteGuard` between the sensor and every block that
+reads the observation), ``target``, ``estimator``,
 ``controller``, ``learner`` (plus ``log_<signal>`` loggers and, for the
 Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
 ``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
@@ -40,6 +42,7 @@ from drake_aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.controller import ActiveInferenceController
 from drake_aic.estimator import FreeEnergyEstimator
+from drake_aic.finite_guard import FiniteGuard, observation_labels
 from drake_aic.learner import HyperparameterLearner
 from drake_aic.plants import PlantPorts
 from drake_aic.targets import add_target_source
@@ -47,12 +50,18 @@ from drake_aic.targets import add_target_source
 
 @dataclass
 class AicDiagram:
-    """A built diagram, its scenario, and handles to what a user logs and tunes."""
+    """A built diagram, its scenario, and handles to what a user logs and tunes.
+
+    ``stop_checks``: callables ``check(root_context)`` that :func:`drake_aic.simulate.simulate`
+    calls after every step; one that returns a ``StopRequest`` (e.g. status
+    ``fault_stopped``) ends the run there, its logs saved. Empty by default.
+    """
 
     diagram: Diagram
     scenario: Scenario
     plant_ports: PlantPorts
     loggers: dict = field(default_factory=dict)
+    stop_checks: list = field(default_factory=list)
 
     def system(self, name: str):
         return self.diagram.GetSubsystemByName(name)
@@ -227,6 +236,13 @@ def _initialize_pid_integral(aic: AicDiagram, context):
     pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
 
 
+def add_finite_guard(builder, name: str, port, signal: str, labels):
+    """Adds the :class:`FiniteGuard` ``name`` after ``port`` and returns its output port."""
+    guard = builder.AddNamedSystem(name, FiniteGuard(signal=signal, labels=labels))
+    builder.Connect(port, guard.get_input_port())
+    return guard.get_output_port()
+
+
 def _add_zero_action(builder, scenario: Scenario):
     """Adds ``zero_action`` (a zero torque for every joint) and returns its output port."""
     return builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(scenario.num_joints))).get_output_port()
@@ -239,9 +255,14 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
-    observation = add_sensor(builder, plant_ports.state, s)
+    sensed = add_sensor(builder, plant_ports.state, s)
     target = add_target_source(builder, s)
-    signals = {"state": plant_ports.state, "observation": observation, "target": target}
+    signals = {"state": plant_ports.state, "observation": sensed, "target": target}
+    # What the controllers read: the sensed observation, refused if it is not finite.
+    observation = sensed
+    if s.controller != "none":
+        labels = observation_labels(s.num_joints)
+        observation = add_finite_guard(builder, "observation_guard", sensed, "observation", labels)
 
     if s.controller == "aic":
         estimator, controller, learner = add_active_inference(builder, s, observation, target)

@@ -39,18 +39,25 @@ def diagram_dot(diagram, max_depth: int = 1) -> str:
 def export_diagram(diagram, path: str, max_depth: int = 1) -> list[str]:
     """Writes ``<stem>.dot`` always and, if ``path`` ends in .svg or .png, the rendering too.
 
-    Returns the files written. If the rendering is asked for and ``dot`` is missing, the
-    .dot is still written and RuntimeError says which package to install.
+    Returns the files written (each atomically: see :mod:`drake_aic.outputs`). If the
+    rendering is asked for and ``dot`` is missing, the .dot is still written and
+    RuntimeError says which package to install.
     """
     stem, ext = os.path.splitext(path)
     ext = ext.lower() or ".dot"
     if ext not in (".dot", ".svg", ".png"):
         raise ValueError(f"--out: extension '{ext}' is not supported; allowed: .dot, .svg, .png")
+    from drake_aic.outputs import write_atomic
+
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     dot_text = diagram_dot(diagram, max_depth=max_depth)
     written = [stem + ".dot"]
-    with open(written[0], "w") as f:
-        f.write(dot_text)
+
+    def write_dot(tmp):
+        with open(tmp, "w") as f:
+            f.write(dot_text)
+
+    write_atomic(written[0], write_dot)
     if ext == ".dot":
         return written
     if shutil.which("dot") is None:
@@ -58,6 +65,6 @@ def export_diagram(diagram, path: str, max_depth: int = 1) -> list[str]:
     import pydot
 
     (graph,) = pydot.graph_from_dot_data(dot_text)
-    getattr(graph, f"write_{ext[1:]}")(path)
+    write_atomic(path, getattr(graph, f"write_{ext[1:]}"))
     written.append(path)
     return written

@@ -6,45 +6,239 @@ input, the value the block saw at step k; for a block's state, the value
 before the step-k update (loggers publish at t_k, before the discrete updates
 scheduled at t_k are applied). ``actuation`` column k is the command sent at
 step k (the controller's action after its step-k update).
+
+Every run ends in one of :data:`STATUSES`, written to ``summary.json`` with a message:
+
+* ``complete``: ``duration`` seconds were simulated.
+* ``diverged``: a value went non-finite (NaN or ±inf). Either a guarded signal refused
+  it (:class:`~drake_aic.finite_guard.NonFiniteSignal`: the observation the controllers
+  read), or a state of the diagram went non-finite (checked after every step), or a block
+  refused a non-finite input (the AIC controller, the Panda's torque limiter, the
+  MultibodyPlant's actuation input) while some logged signal or state was non-finite. The
+  message names the signal, the joint and the time.
+* ``interrupted``: SIGINT (Ctrl-C) or SIGTERM arrived; the run stops after the current step.
+* ``fault_stopped``: the diagram asked to stop (see ``AicDiagram.stop_checks`` below).
+
+In every case the logs up to the last simulated step are kept (all arrays truncated to the
+same number of samples). Any other exception is an internal error and propagates.
+
+The stop hook: ``AicDiagram.stop_checks`` is a list of callables ``check(root_context)``
+that return ``None`` to go on or a :class:`StopRequest` (``status``, ``message``) to end
+the run after the current step; :func:`simulate` calls them from its Simulator monitor
+after every step. A fault monitor that decides on a safe stop appends one, e.g.
+``aic.stop_checks.append(lambda c: StopRequest("fault_stopped", "...") if port.Eval(...)[0] else None)``.
+
+The monitor (``Simulator.set_monitor``) costs about 5 µs per step with no stop checks
+(on the msd, whose step costs about 115 µs: see the README).
 """
 
-import json
+import math
 import os
+import signal
+import sys
+import threading
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
 
 from drake_aic import metrics
 from drake_aic.config import Scenario
 from drake_aic.diagram import build_diagram
+from drake_aic.finite_guard import NonFiniteSignal
+
+STATUSES = ("complete", "diverged", "interrupted", "fault_stopped")
+RUN_FILES = ("trajectory.npz", "summary.json")
+GIB = 2**30
+
+
+@dataclass
+class StopRequest:
+    """Why a run ends before its duration: a status of :data:`STATUSES` and a message."""
+
+    status: str
+    message: str
+
+
+class RunTooLarge(ValueError):
+    """The run's logs would exceed ``Scenario.max_log_gib``; the message gives the numbers and the fix."""
 
 
 @dataclass
 class Run:
-    """A finished simulation: arrays keyed as in trajectory.npz, and its summary."""
+    """A simulation (complete or not): arrays keyed as in trajectory.npz, and its summary."""
 
     scenario: Scenario
     data: dict
     summary: dict
 
-    def save(self, out_dir: str) -> None:
-        """Writes ``trajectory.npz`` and ``summary.json`` into ``out_dir``."""
-        os.makedirs(out_dir, exist_ok=True)
-        np.savez_compressed(os.path.join(out_dir, "trajectory.npz"), **self.data)
-        with open(os.path.join(out_dir, "summary.json"), "w") as f:
-            json.dump(self.summary, f, indent=2)
-            f.write("\n")
+    @property
+    def status(self) -> str:
+        return self.summary["status"]
+
+    def save(self, out_dir: str, *, files=RUN_FILES) -> None:
+        """Writes ``trajectory.npz`` then ``summary.json`` into ``out_dir``, each atomically,
+        after deleting the previous run's ``files`` there (``summary.json`` first), so the
+        folder never mixes two runs (see :mod:`drake_aic.outputs`)."""
+        from drake_aic import outputs
+
+        outputs.start_run_folder(out_dir, files)
+        outputs.save_npz(os.path.join(out_dir, "trajectory.npz"), self.data)
+        self.write_summary(out_dir)
+
+    def write_summary(self, out_dir: str) -> None:
+        """Writes ``summary.json`` (strict JSON) atomically; call it after every other file."""
+        from drake_aic.outputs import write_json
+
+        write_json(os.path.join(out_dir, "summary.json"), self.summary)
+
+
+# ----------------------------------------------------------------------
+# Run size
+def log_bytes(aic, log_every: int | None = None) -> int:
+    """Bytes the run's logs take at one sample every ``log_every`` steps (default: the
+    scenario's): each logger's buffer (reserved up front) and the copy :func:`collect`
+    returns, for every sample of the run."""
+    s = aic.scenario
+    samples = s.num_steps // (log_every or s.log_every) + 2
+    rows = sum(logger.get_input_port().size() + 1 for logger in aic.loggers.values())  # +1: the sample times
+    return 2 * 8 * samples * rows
+
+
+def check_run_size(aic) -> int:
+    """Raises :class:`RunTooLarge` (with the numbers and the fix) if the logs would exceed
+    ``max_log_gib``; returns the bytes otherwise."""
+    s = aic.scenario
+    need, limit = log_bytes(aic), s.max_log_gib * GIB
+    if need <= limit:
+        return need
+    # The smallest decimation (a whole number of steps) that fits.
+    every = max(s.log_every + 1, math.floor(need / limit * s.log_every))
+    while log_bytes(aic, every) > limit and every < s.num_steps:
+        every += 1
+    raise RunTooLarge(
+        f"run size: {s.duration:g} s logged every {s.time_step * s.log_every:g} s is "
+        f"{s.num_steps // s.log_every + 2:,} samples of {len(aic.loggers)} signals, "
+        f"{need / GIB:.1f} GiB of logs, above max_log_gib = {s.max_log_gib:g}; allowed: at most "
+        f"max_log_gib, e.g. --set log_period={every * s.time_step:.6g} ({log_bytes(aic, every) / GIB:.2f} GiB), "
+        f"a shorter duration, or --set max_log_gib={math.ceil(need / GIB)}"
+    )
+
+
+# ----------------------------------------------------------------------
+# Signals
+_stop_signal = threading.Event()
+_stop_signal.signum = None
+_handlers_installed = False
+
+
+@contextmanager
+def stop_on_signals():
+    """While active (main thread only), SIGINT and SIGTERM do not kill the process: they
+    set a flag that ends a running :func:`simulate` after its current step with status
+    ``interrupted``, and let a save in progress finish. A second Ctrl-C raises
+    KeyboardInterrupt as usual. Nested uses are no-ops. Yields a function that returns
+    the signal number received (or None)."""
+    global _handlers_installed
+    if _handlers_installed or threading.current_thread() is not threading.main_thread():
+        yield lambda: _stop_signal.signum
+        return
+
+    def handler(signum, frame):
+        if _stop_signal.is_set() and signum == signal.SIGINT:
+            raise KeyboardInterrupt
+        _stop_signal.signum = signum
+        _stop_signal.set()
+
+    _stop_signal.clear()
+    _stop_signal.signum = None
+    previous = {sig: signal.signal(sig, handler) for sig in (signal.SIGINT, signal.SIGTERM)}
+    _handlers_installed = True
+    try:
+        yield lambda: _stop_signal.signum
+    finally:
+        for sig, old in previous.items():
+            signal.signal(sig, old)
+        _handlers_installed = False
+
+
+# ----------------------------------------------------------------------
+# Progress
+def progress_bar(total_s: float, *, desc: str, enabled: bool = True, file=None, delay: float = 1.0):
+    """A tqdm bar on stderr in simulated seconds, with the real-time factor and an ETA;
+    ``update_to(t)`` moves it. Shown only for runs that last longer than ``delay`` seconds
+    of wall time (and never when ``enabled`` is False)."""
+    from tqdm import tqdm
+
+    bar = tqdm(
+        total=total_s,
+        desc=desc,
+        unit="s",
+        file=file if file is not None else sys.stderr,
+        disable=not enabled,
+        delay=delay,
+        mininterval=0.5,
+        bar_format="{desc}: {percentage:3.0f}%|{bar}| {n:.2f}/{total:.2f} s simulated [{elapsed}<{remaining}{postfix}]",
+    )
+    start = time.perf_counter()
+
+    def update_to(t: float) -> None:
+        wall = time.perf_counter() - start
+        if wall > 0:
+            bar.set_postfix_str(f"{t / wall:.2f}× real time", refresh=False)
+        bar.update(t - bar.n)
+
+    bar.update_to = update_to
+    return bar
+
+
+# ----------------------------------------------------------------------
+# Collecting
+_COMPONENTS = {
+    "q": ("q",),
+    "v": ("v",),
+    "observation": ("o", "o'"),
+    "target": ("μ_d",),
+    "belief": ("μ", "μ'", "μ''"),
+    "prediction_errors": ("ε_o", "ε_o'", "ε_μ", "ε_μ'"),
+    "actuation": ("a",),
+    "sensory_precision": ("Σ_o⁻¹", "Σ_o'⁻¹"),
+    "tau_inverse": ("τ⁻¹",),
+    "equivalent_pid_gains": ("kp", "ki"),
+}
+
+
+_SCALARS = ("free_energy", "t")
+
+
+def entry_labels(name: str, rows, n: int) -> list[str]:
+    """Human labels of rows ``rows`` of logged signal ``name`` (n joints)."""
+    components = _COMPONENTS.get(name)
+    if name in _SCALARS:
+        return [name for _ in rows]
+    labels = []
+    for r in rows:
+        if components is not None and r < len(components) * n:
+            labels.append(f"joint {r % n + 1} {components[r // n]}")
+        else:
+            labels.append(f"row {r}")
+    return labels
 
 
 def collect(aic, context) -> dict:
-    """Logged arrays of a simulated diagram, keyed as in trajectory.npz."""
+    """Logged arrays of a simulated diagram, keyed as in trajectory.npz. Every array has
+    the same number of samples (a run stopped during a publish has some loggers one sample
+    ahead; the extra sample is dropped)."""
     n = aic.scenario.num_joints
+    logs = {name: logger.FindLog(context) for name, logger in aic.loggers.items()}
+    count = min(log.num_samples() for log in logs.values())
     data = {}
-    for name, logger in aic.loggers.items():
-        log = logger.FindLog(context)
-        data.setdefault("t", log.sample_times().copy())
-        values = log.data().copy()
+    for name, log in logs.items():
+        data.setdefault("t", log.sample_times()[:count].copy())
+        values = log.data()[:, :count].copy()
         if name == "state":
             data["q"], data["v"] = values[:n], values[n:]
         elif name == "free_energy":
@@ -54,8 +248,91 @@ def collect(aic, context) -> dict:
     return data
 
 
-def summarize(scenario: Scenario, data: dict) -> dict:
-    summary = metrics.summarize(data["t"], data["q"], data["target"])
+def first_non_finite(data: dict, n: int):
+    """(time, description) of the earliest non-finite logged value, or None."""
+    earliest = None
+    for name, values in data.items():
+        if name == "t":
+            continue
+        rows = np.atleast_2d(values)
+        bad = ~np.isfinite(rows)
+        if not bad.any():
+            continue
+        k = int(np.flatnonzero(bad.any(axis=0))[0])
+        if earliest is None or k < earliest[0]:
+            labels = entry_labels(name, np.flatnonzero(bad[:, k]), n)
+            earliest = (k, name if labels == [name] else f"{name} ({', '.join(labels)})")
+    if earliest is None:
+        return None
+    return float(data["t"][earliest[0]]), earliest[1]
+
+
+def _non_finite_states(aic, context) -> list[str]:
+    """Names of the leaf systems whose state in ``context`` is non-finite."""
+    found = []
+
+    def visit(system):
+        if hasattr(system, "GetSystems"):
+            for child in system.GetSystems():
+                visit(child)
+            return
+        sub = system.GetMyContextFromRoot(context)
+        values = [sub.get_discrete_state(i).value() for i in range(sub.num_discrete_state_groups())]
+        if sub.num_continuous_states():
+            values.append(sub.get_continuous_state_vector().CopyToVector())
+        if values and not np.isfinite(np.concatenate(values)).all():
+            found.append(system.get_name())
+
+    visit(aic.diagram)
+    return found
+
+
+class _Monitor:
+    """The Simulator monitor: signals, non-finite state, the diagram's stop checks, progress."""
+
+    def __init__(self, aic, context, bar):
+        self.aic, self.bar, self.stop = aic, bar, None
+        discrete = context.get_discrete_state()
+        # Views into the context's discrete state (the Simulator updates it in place).
+        self.views = [discrete.get_vector(i).get_value() for i in range(discrete.num_groups())]
+        self.continuous = context.get_continuous_state_vector() if context.num_continuous_states() else None
+        self.checks = list(getattr(aic, "stop_checks", ()))
+        self.every = max(1, int(round(0.1 / aic.scenario.time_step)))  # progress every 0.1 s simulated
+        self.steps = 0
+        self.ok = EventStatus.Succeeded()
+
+    def __call__(self, context):
+        if _stop_signal.is_set():
+            name = signal.Signals(_stop_signal.signum).name if _stop_signal.signum else "a signal"
+            return self._end(StopRequest("interrupted", f"{name} received at t = {context.get_time():.6g} s"))
+        values = np.concatenate(self.views)
+        if self.continuous is not None:
+            values = np.concatenate([values, self.continuous.CopyToVector()])
+        if not np.isfinite(values).all():
+            where = ", ".join(_non_finite_states(self.aic, context)) or "the diagram"
+            return self._end(
+                StopRequest("diverged", f"the state of {where} is non-finite at t = {context.get_time():.6g} s")
+            )
+        for check in self.checks:
+            request = check(context)
+            if request is not None:
+                return self._end(request)
+        self.steps += 1
+        if self.bar is not None and self.steps % self.every == 0:
+            self.bar.update_to(context.get_time())
+        return self.ok
+
+    def _end(self, request: StopRequest):
+        self.stop = request
+        return EventStatus.ReachedTermination(self.aic.diagram, request.message)
+
+
+def summarize(scenario: Scenario, data: dict, status: str = "complete", message: str = "") -> dict:
+    if status not in STATUSES:
+        raise ValueError(f"status: '{status}' is unknown; allowed: {list(STATUSES)}")
+    summary = {"status": status, "message": message or f"simulated {scenario.duration:g} s"}
+    summary["simulated_time"] = float(data["t"][-1]) if len(data["t"]) else 0.0
+    summary.update(metrics.summarize(data["t"], data["q"], data["target"]))
     clipped = data.get("clipped_steps")
     if clipped is None:
         summary["clipped_steps"] = 0
@@ -64,11 +341,11 @@ def summarize(scenario: Scenario, data: dict) -> dict:
         summary["clipped_steps"] = int(np.count_nonzero(np.any(np.diff(clipped, axis=1) > 0, axis=0)))
     else:
         # Decimated log: the largest per-joint count, a lower bound of the exact number.
-        summary["clipped_steps"] = int(clipped[:, -1].max())
+        summary["clipped_steps"] = int(np.nan_to_num(clipped[:, -1]).max())
     for name in ("torque_limit_counts",):
         if name in data:
             n = scenario.num_joints
-            counts = data[name][:, -1]
+            counts = np.nan_to_num(data[name][:, -1])
             summary["effort_limited_steps"] = counts[:n].astype(int).tolist()
             summary["rate_limited_steps"] = counts[n:].astype(int).tolist()
     summary["torque_finite"] = bool(np.all(np.isfinite(data["actuation"])))
@@ -76,19 +353,61 @@ def summarize(scenario: Scenario, data: dict) -> dict:
     return summary
 
 
-def simulate(scenario: Scenario) -> Run:
-    """Builds the scenario's diagram, simulates ``duration`` seconds, returns the Run."""
+def simulate(scenario: Scenario, *, progress: bool = False) -> Run:
+    """Builds the scenario's diagram, simulates ``duration`` seconds (or until it stops:
+    see the module docstring) and returns the Run with its status in ``run.summary``.
+
+    Raises :class:`RunTooLarge` before simulating if the logs would exceed
+    ``max_log_gib``. ``progress`` shows a bar on stderr for runs longer than a second.
+    SIGINT and SIGTERM end the run with status ``interrupted`` (when called from the main
+    thread; see :func:`stop_on_signals`)."""
     aic = build_diagram(scenario)
+    check_run_size(aic)
     context = aic.create_context()
     # Room for every sample up front: a growing log would reallocate (and briefly double).
     samples = scenario.num_steps // scenario.log_every + 2
     for logger in aic.loggers.values():
         logger.FindMutableLog(context).Reserve(samples)
-    simulator = Simulator(aic.diagram, context)
-    simulator.Initialize()
-    simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
+    end = scenario.num_steps * scenario.time_step
+    with stop_on_signals(), progress_bar(end, desc=f"simulate {scenario.plant}", enabled=progress) as bar:
+        monitor = _Monitor(aic, context, bar)
+        simulator = Simulator(aic.diagram, context)
+        simulator.set_monitor(monitor)
+        stop = None
+        try:
+            # Overflow on the way to a divergence is reported by the run's status, not by numpy.
+            with np.errstate(over="ignore", invalid="ignore", divide="ignore"):
+                simulator.Initialize()
+                simulator.AdvanceTo(end)
+            stop = monitor.stop
+        except NonFiniteSignal as e:
+            stop = StopRequest("diverged", str(e))
+        except RuntimeError as e:
+            stop = _diverged_or_raise(aic, context, e)
+        if stop is None:
+            bar.update_to(end)
     data = collect(aic, context)
-    return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
+    if stop is None:
+        # A run is complete only if every logged value is finite (a NaN that no block reads,
+        # e.g. the observation with controller: none, still makes the run diverged).
+        first = first_non_finite(data, scenario.num_joints)
+        if first is not None:
+            stop = StopRequest("diverged", f"{first[1]} is non-finite at t = {first[0]:.6g} s")
+    summary = summarize(scenario, data, *(("complete", "") if stop is None else (stop.status, stop.message)))
+    return Run(scenario=scenario, data=data, summary=summary)
+
+
+def _diverged_or_raise(aic, context, error: RuntimeError) -> StopRequest:
+    """A block refused a value: status ``diverged`` if something in the run went non-finite
+    (named from the logs or the state), else the error is internal and is raised again."""
+    data = collect(aic, context)
+    first = first_non_finite(data, aic.scenario.num_joints)
+    states = _non_finite_states(aic, context)
+    if first is None and not states:
+        raise error
+    where = f"{first[1]} is non-finite at t = {first[0]:.6g} s" if first else f"the state of {', '.join(states)} is non-finite"
+    reason = str(error).splitlines()[0] if str(error) else type(error).__name__
+    return StopRequest("diverged", f"{where}; then {reason}")
 
 
 def _simulate_keeping(scenario: Scenario, keep) -> Run:

@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from drake_aic.config import Scenario, load_scenario, scenario_from_dict, validate
+from drake_aic.config import Scenario, ScenarioWarning, load_scenario, scenario_from_dict, validate
 
 
 def refused(overrides, plant_name="msd"):
@@ -53,19 +53,20 @@ def test_out_of_range_value_names_field_and_range(overrides, field, allowed):
 
 
 def test_tau_below_min_refused_only_while_learning_tau():
-    message = refused(["learn=[tau]", "tau_inv=0.1"])  # tau_inv_min is 0.5 in msd.yaml
+    message = refused(["learn=[tau]", "kappa_tau=1", "tau_inv=0.1"])  # tau_inv_min is 0.5 in msd.yaml
     assert message.startswith("tau_inv:")
     assert "tau_inv_min <= tau_inv" in message and "learn" in message
     # A fixed τ⁻¹ below tau_inv_min is fine: the bound only constrains learning.
-    s = load_scenario("msd", ["tau_inv=0.1"])
+    with pytest.warns(ScenarioWarning, match="tau_inv_min.*no effect"):
+        s = load_scenario("msd", ["tau_inv=0.1"])
     assert s.per_joint("tau_inv").tolist() == [0.1]
     assert s.learn == []
     # At the bound, learning is allowed.
-    assert load_scenario("msd", ["learn=[tau]", "tau_inv=0.5"]).learn == ["tau"]
+    assert load_scenario("msd", ["learn=[tau]", "kappa_tau=1", "tau_inv=0.5"]).learn == ["tau"]
 
 
 def test_learned_precision_must_start_inside_its_bounds():
-    message = refused(["learn=[sensory_precision]", "sigma_o_inv=200"])
+    message = refused(["learn=[sensory_precision]", "kappa_sigma=1", "sigma_o_inv=200"])
     assert message.startswith("sigma_o_inv:")
     assert "precision_min" in message and "precision_max" in message
 
@@ -74,8 +75,8 @@ def test_learned_precision_must_start_inside_its_bounds():
     "overrides, plant_name, field, expected",
     [
         (["kappa_mu=[1, 2]"], "msd", "kappa_mu", "expected 1 value or 1"),
-        (["plant=panda", "kappa_mu=[1, 2]"], "msd", "kappa_mu", "expected 1 value or 7"),
-        (["plant=panda", "sigma_o_inv=[1, 1, 1, 1, 1, 1, 1, 1]"], "msd", "sigma_o_inv", "expected 1 value or 7"),
+        (["kappa_mu=[1, 2]"], "panda", "kappa_mu", "expected 1 value or 7"),
+        (["sigma_o_inv=[1, 1, 1, 1, 1, 1, 1, 1]"], "panda", "sigma_o_inv", "expected 1 value or 7"),
         (["target=[]"], "msd", "target", "expected 1 value or 1"),
     ],
 )
@@ -153,12 +154,12 @@ def test_scalar_and_per_joint_lists_accepted():
     assert s.per_joint("sigma_o_inv").tolist() == [2.0]
     # Seven joints: a scalar broadcasts, a 7-list is per joint.
     gains = [1.0, 2.0, 3.0, 4.0, 5.0, 6.0, 7.0]
-    p = load_scenario("msd", ["plant=panda", f"kappa_mu={gains}", "kappa_a=200"])
+    p = load_scenario("panda", [f"kappa_mu={gains}", "kappa_a=200"])
     assert p.num_joints == 7
     assert p.per_joint("kappa_mu").tolist() == gains
     assert p.per_joint("kappa_a").tolist() == [200.0] * 7
     # Per-joint τ⁻¹ mixing the PID limit and finite joints.
-    p = load_scenario("msd", ["plant=panda", "tau_inv=[.inf, 1, 1, 1, 1, 1, 0]"])
+    p = load_scenario("panda", ["tau_inv=[.inf, 1, 1, 1, 1, 1, 0]"])
     assert p.pid_joints.tolist() == [True] + [False] * 6
 
 
