@@ -104,8 +104,10 @@ def log_bytes(aic, log_every: int | None = None) -> int:
     returns, for every sample of the run."""
     s = aic.scenario
     samples = s.num_steps // (log_every or s.log_every) + 2
-    rows = sum(logger.get_input_port().size() + 1 for logger in aic.loggers.values())  # +1: the sample times
-    return 2 * 8 * samples * rows
+    sizes = [logger.get_input_port().size() for logger in aic.loggers.values()]
+    in_loggers = sum(sizes) + len(sizes)  # each logger keeps its own sample times
+    in_copy = sum(sizes) + 1  # collect() keeps one "t"
+    return 8 * samples * (in_loggers + in_copy)
 
 
 def check_run_size(aic) -> int:

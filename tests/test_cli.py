@@ -1,7 +1,11 @@
 """The command line: simulate writes the documented files; diagram exports; errors are clear."""
 
 import json
+import os
 import pathlib
+import signal
+import subprocess
+import sys
 
 import numpy as np
 import pytest
@@ -85,3 +89,180 @@ def test_diagram_dot_is_deterministic():
     a = export.diagram_dot(build_diagram(load_scenario("msd"), loggers=False).diagram)
     b = export.diagram_dot(build_diagram(load_scenario("msd"), loggers=False).diagram)
     assert a == b
+
+
+# ----------------------------------------------------------------------
+# Every user mistake: one line on stderr, exit code 2, no traceback, nothing simulated
+@pytest.fixture
+def no_simulation(monkeypatch):
+    import drake_aic.simulate
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("a user mistake must be refused before any simulation")
+
+    monkeypatch.setattr(drake_aic.simulate, "Simulator", refuse)
+
+
+def _files(tmp_path):
+    (tmp_path / "bad.yaml").write_text("plant: msd\nkappa_mu: [1, 2\n")
+    (tmp_path / "list.yaml").write_text("- kappa_mu: 1\n- kappa_a: 2\n")
+    (tmp_path / "a_file").write_text("not a folder\n")
+    return tmp_path
+
+
+MISTAKES = [
+    # (arguments, words the one line must contain)
+    (["simulate", "msd", "--config", "{tmp}/bad.yaml"], ["--config", "bad.yaml", "not valid YAML", "line 3, column 1"]),
+    (["simulate", "msd", "--config", "{tmp}/missing.yaml"], ["--config", "missing.yaml", "does not exist"]),
+    (["simulate", "msd", "--config", "{tmp}"], ["--config", "is a folder"]),
+    (["simulate", "msd", "--config", "{tmp}/list.yaml"], ["--config", "list.yaml", "not a mapping"]),
+    (["simulate", "msd", "--set", "kappa_mu=[1, 2"], ["--set kappa_mu", "not a valid YAML value"]),
+    (["simulate", "msd", "--set", "kappa_mu"], ["--set", "expected key=value"]),
+    (["simulate", "msd", "--set", "msd=3"], ["msd:", "a mapping with the fields", "mass"]),
+    (["simulate", "msd", "--set", "msd.mass=abc"], ["msd.mass:", "a number"]),
+    (["simulate", "msd", "--set", "msd.spring=3"], ["msd.spring", "unknown field"]),
+    (["simulate", "msd", "--set", "kappa_foo=1"], ["kappa_foo", "unknown field"]),
+    (["simulate", "msd", "--set", "sigma_o_inv=-1"], ["sigma_o_inv", "0 < precision"]),
+    (["simulate", "msd", "--out", "{tmp}/a_file"], ["--out", "a_file", "existing file"]),
+    (["simulate", "msd", "--out", "{tmp}/a_file/sub"], ["--out", "cannot write"]),
+    (["diagram", "msd", "--max-depth", "-1", "--out", "{tmp}/d.dot"], ["--max-depth", "negative"]),
+    (["diagram", "msd", "--out", "{tmp}/d.pdf"], ["--out", ".pdf", "not supported"]),
+    (["diagram", "msd", "--out", "{tmp}"], ["--out", "is a folder"]),
+    (["simulate", "msd", "--set", "duration=1e5"], ["run size", "GiB", "max_log_gib", "--set log_period="]),
+    # The contradictions that are refused (the README lists them)
+    (["simulate", "msd", "--set", "duration=1.0005"], ["duration:", "whole multiple of time_step"]),
+    (["simulate", "msd", "--set", "kp=3"], ["kp:", "controller is 'aic'", "pid or pd"]),
+    (["simulate", "msd", "--set", "controller=pd", "--set", "ki=3"], ["ki:", "pd"]),
+    (["simulate", "msd", "--set", "plant=panda"], ["plant:", "'panda'", "simulate panda"]),
+    (["simulate", "panda", "--set", "learn=[tau, sensory_precision]"], ["learns nothing", "kappa_"]),
+    (["simulate", "msd", "--set", "learn=[sensory_precision]"], ["kappa_sigma", "learns nothing"]),
+    (["simulate"], ["plant", "required"]),
+    (["simulate", "msd"], ["--out", "required"]),
+]
+
+
+@pytest.mark.parametrize("argv, words", MISTAKES, ids=[" ".join(m[0][1:4]) for m in MISTAKES])
+def test_user_mistake_is_one_line_and_exit_code_2(tmp_path, capsys, no_simulation, argv, words):
+    tmp = _files(tmp_path)
+    argv = [a.format(tmp=tmp) for a in argv]
+    if argv[0] == "simulate" and "--out" not in argv and len(argv) > 2:
+        argv += ["--out", str(tmp / "out")]
+    try:
+        rc = main(argv)
+    except SystemExit as e:  # argparse's own errors
+        rc = e.code
+    err = capsys.readouterr().err
+    assert rc == 2, err
+    lines = err.strip().splitlines()
+    assert len(lines) == 1 and "Traceback" not in err, err
+    for word in words:
+        assert word in lines[0], (word, lines[0])
+
+
+def test_warned_contradictions_run_with_one_warning_line(tmp_path, capsys):
+    argv = ["simulate", "msd", "--set", "duration=0.01", "--set", "tau_inv_min=3", "--quiet", "--out", str(tmp_path)]
+    assert main(argv) == 0
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("drake-aic: warning: tau_inv_min") and "no effect" in err[0]
+
+
+def test_internal_error_keeps_its_traceback_and_exit_code_1(tmp_path):
+    """A bug is not a user mistake: the traceback is printed and the exit code is 1."""
+    code = (
+        "import sys, drake_aic.simulate as s\n"
+        "def broken(*a, **k): raise RuntimeError('an internal bug')\n"
+        "s.simulate = broken\n"
+        "from drake_aic.cli import main\n"
+        f"sys.exit(main(['simulate', 'msd', '--out', {str(tmp_path)!r}]))\n"
+    )
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=300,
+                          env={**os.environ, "DRAKE_ALLOW_NETWORK": "none"})
+    assert done.returncode == 1
+    assert "Traceback" in done.stderr and "RuntimeError: an internal bug" in done.stderr
+
+
+# ----------------------------------------------------------------------
+# Statuses and exit codes
+def test_diverged_run_is_saved_with_exit_code_4(tmp_path, capsys):
+    assert main(["simulate", "msd", "--set", "kappa_mu=1e6", "--set", "duration=1", "--quiet", "--out", str(tmp_path)]) == 4
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    data = np.load(tmp_path / "trajectory.npz")
+    assert summary["status"] == "diverged" and "non-finite" in summary["message"]
+    assert data["q"].shape[1] == data["t"].shape[0] == data["belief"].shape[1] < 1001
+    assert "run diverged" in capsys.readouterr().err
+
+
+def _add_stop_check(monkeypatch, check):
+    import drake_aic.simulate
+
+    real = drake_aic.simulate.build_diagram
+
+    def build(scenario, **kwargs):
+        aic = real(scenario, **kwargs)
+        aic.stop_checks.append(check)
+        return aic
+
+    monkeypatch.setattr(drake_aic.simulate, "build_diagram", build)
+
+
+def test_fault_stopped_run_has_exit_code_5(tmp_path, monkeypatch):
+    from drake_aic.simulate import StopRequest
+
+    _add_stop_check(monkeypatch, lambda c: StopRequest("fault_stopped", "test stop") if c.get_time() >= 0.05 else None)
+    assert main(["simulate", "msd", "--set", "duration=1", "--quiet", "--out", str(tmp_path)]) == 5
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "fault_stopped"
+
+
+def test_ctrl_c_saves_the_run_with_exit_code_130(tmp_path, monkeypatch):
+    sent = []
+
+    def press_ctrl_c(context):
+        if context.get_time() >= 0.05 and not sent:
+            sent.append(os.kill(os.getpid(), signal.SIGINT))
+        return None
+
+    _add_stop_check(monkeypatch, press_ctrl_c)
+    assert main(["simulate", "msd", "--set", "duration=1", "--quiet", "--out", str(tmp_path)]) == 130
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["status"] == "interrupted" and "SIGINT" in summary["message"]
+    assert 0.05 <= np.load(tmp_path / "trajectory.npz")["t"][-1] < 0.1
+
+
+# ----------------------------------------------------------------------
+# Output folders: whole files, one run
+def test_reused_out_holds_only_the_new_run(tmp_path):
+    assert main(["simulate", "msd", "--set", "duration=0.2", "--quiet", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", "msd", "--set", "duration=0.1", "--set", "tau_inv=2", "--quiet", "--out", str(tmp_path)]) == 0
+    summary = json.loads((tmp_path / "summary.json").read_text())
+    assert summary["config"]["duration"] == 0.1 and summary["config"]["tau_inv"] == [2.0]
+    assert np.load(tmp_path / "trajectory.npz")["t"].shape == (101,)
+    assert sorted(os.listdir(tmp_path)) == ["summary.json", "trajectory.npz"]
+
+
+def test_save_interrupted_while_writing_leaves_no_mixed_folder(tmp_path, monkeypatch):
+    """The previous run's summary goes first; a write that fails leaves neither a partial
+    file nor the old summary beside new data."""
+    assert main(["simulate", "msd", "--set", "duration=0.1", "--quiet", "--out", str(tmp_path)]) == 0
+
+    def interrupted(file, **arrays):
+        file.write(b"PK\x03\x04 partial")
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(np, "savez_compressed", interrupted)
+    with pytest.raises(KeyboardInterrupt):
+        main(["simulate", "msd", "--set", "duration=0.1", "--quiet", "--out", str(tmp_path)])
+    assert os.listdir(tmp_path) == []
+
+
+def test_demo_writes_one_complete_run(tmp_path, monkeypatch, capsys):
+    """The demo's files (with a 0.2 s scenario here), twice into the same folder."""
+    import drake_aic.experiments.panda as panda_experiments
+
+    short = load_scenario("panda", ["duration=0.2"])
+    monkeypatch.setattr(panda_experiments, "demo_scenario", lambda: short)
+    for _ in range(2):
+        assert main(["demo", "--quiet", "--out", str(tmp_path)]) == 0
+    names = sorted(os.listdir(tmp_path))
+    assert {"pick_and_place.png", "panda_diagram.dot", "summary.json", "trajectory.npz"} <= set(names)
+    assert not [n for n in names if n.startswith(".")], names
+    assert json.loads((tmp_path / "summary.json").read_text())["status"] == "complete"
