@@ -9,7 +9,7 @@ import re
 
 import pytest
 
-from drake_aic.config import Scenario, ScenarioWarning, load_scenario, scenario_from_dict, validate
+from drake_aic.config import PLANTS, Scenario, ScenarioWarning, load_scenario, scenario_from_dict, validate
 
 
 def refused(overrides, plant_name="msd"):
@@ -239,3 +239,118 @@ def test_log_period_sets_the_logging_decimation():
     assert load_scenario("msd").log_every == 1  # 0: every control step
     assert load_scenario("msd", ["log_period=0.01"]).log_every == 10
     assert load_scenario("msd", ["log_period=0.001"]).log_every == 1
+
+
+# ----------------------------------------------------------------------
+# Property tests (hypothesis): random valid scenarios load and build a diagram; random
+# invalid values are always refused by a ValueError that starts with the field's name.
+import warnings  # noqa: E402
+
+from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import strategies as st  # noqa: E402
+
+from drake_aic.diagram import build_diagram  # noqa: E402
+
+# Derandomized (the same examples on every run, so CI cannot flake); 300 random examples of
+# each property also passed when these tests were written.
+PROPERTY = settings(max_examples=30, deadline=None, derandomize=True, database=None,
+                    suppress_health_check=[HealthCheck.too_slow])
+positive = st.floats(min_value=1e-3, max_value=1e3)
+non_negative = st.floats(min_value=0.0, max_value=1e4)
+
+
+def per_joint_values(element, n):
+    return st.one_of(element, st.lists(element, min_size=1, max_size=1), st.lists(element, min_size=n, max_size=n))
+
+
+@st.composite
+def valid_changes(draw, n):
+    """Keyword changes that make a valid scenario on a plant with n joints."""
+    time_step = draw(st.sampled_from([1e-3, 2e-3, 5e-3]))
+    steps = draw(st.integers(min_value=1, max_value=50))
+    changes = {
+        "time_step": time_step,
+        "duration": steps * time_step,
+        "log_period": draw(st.integers(min_value=0, max_value=steps)) * time_step,
+        "kappa_mu": draw(per_joint_values(non_negative, n)),
+        "kappa_a": draw(per_joint_values(non_negative, n)),
+        "sigma_mu_inv": draw(per_joint_values(positive, n)),
+        "sigma_mu_prime_inv": draw(per_joint_values(positive, n)),
+        "noise_std": draw(per_joint_values(st.floats(min_value=0.0, max_value=1.0), n)),
+        "action_limit": draw(per_joint_values(st.one_of(positive, st.just(math.inf)), n)),
+        "seed": draw(st.integers(min_value=0, max_value=2**31 - 1)),
+        "controller": draw(st.sampled_from(["aic", "aic", "aic", "pid", "pd", "none"])),
+    }
+    learn = draw(st.sets(st.sampled_from(["tau", "sensory_precision"])))
+    changes["learn"] = sorted(learn)
+    if "tau" in learn:
+        changes.update(kappa_tau=draw(positive), tau_inv_min=0.5, tau_inv=draw(st.floats(min_value=0.5, max_value=50)))
+    else:
+        changes["tau_inv"] = draw(per_joint_values(st.one_of(st.just(math.inf), st.floats(min_value=0, max_value=50)), n))
+    if "sensory_precision" in learn:
+        changes.update(kappa_sigma=draw(positive), precision_min=0.01, precision_max=100.0,
+                       sigma_o_inv=draw(st.floats(min_value=0.01, max_value=100)))
+    else:
+        changes["sigma_o_inv"] = draw(per_joint_values(positive, n))
+    if changes["controller"] in ("pid", "pd"):
+        changes.pop("kappa_tau", None), changes.pop("kappa_sigma", None)
+        changes["learn"] = []
+        changes["tau_inv_min"], changes["tau_inv"] = 0.5, 1.0
+        changes["kp"] = draw(per_joint_values(non_negative, n))
+        if changes["controller"] == "pid":
+            changes["ki"] = draw(per_joint_values(non_negative, n))
+    return changes
+
+
+@PROPERTY
+@given(st.sampled_from(["msd"] * 9 + ["panda"]).flatmap(lambda p: st.tuples(st.just(p), valid_changes(PLANTS[p]))))
+def test_property_valid_scenarios_build_a_diagram(plant_and_changes):
+    plant, changes = plant_and_changes
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ScenarioWarning)
+        scenario = load_scenario(plant, **changes)
+        aic = build_diagram(scenario)
+    aic.create_context()
+    assert scenario.num_steps == round(changes["duration"] / changes["time_step"])
+    assert aic.system("plant").num_positions() == PLANTS[plant]
+
+
+# field -> strategy of values that field must refuse (alone, on the shipped msd scenario)
+not_finite = st.sampled_from([math.nan, math.inf, -math.inf])
+INVALID = {
+    "kappa_mu": st.one_of(st.floats(max_value=-1e-9), st.just(math.nan), st.just(math.inf)),
+    "kappa_a": st.one_of(st.floats(max_value=-1e-9), st.just(math.nan)),
+    "sigma_mu_inv": st.one_of(st.floats(max_value=0.0), not_finite),
+    "sigma_o_prime_inv": st.one_of(st.floats(max_value=0.0), not_finite),
+    "tau_inv": st.one_of(st.floats(max_value=-1e-9), st.just(math.nan)),
+    "tau_inv_min": st.one_of(st.floats(max_value=0.0), not_finite),
+    "noise_std": st.one_of(st.floats(max_value=-1e-9), not_finite),
+    "action_limit": st.one_of(st.floats(max_value=0.0), st.just(math.nan)),
+    "time_step": st.one_of(st.floats(max_value=0.0), st.floats(min_value=0.1001, max_value=1e6), not_finite),
+    "duration": st.one_of(st.floats(max_value=9e-4), not_finite),
+    "seed": st.one_of(st.integers(max_value=-1), st.integers(min_value=2**31, max_value=2**40)),
+    "target": not_finite,
+    "kappa_sigma": st.lists(st.floats(min_value=0.0, max_value=1.0), min_size=2, max_size=6),
+    "close_loop": st.sampled_from(["maybe", "2", "[1]"]),
+    "learn": st.sampled_from([["kappa_mu"], ["tau", "mu"], ["sensory"]]),
+    "max_log_gib": st.one_of(st.floats(max_value=0.0), st.just(math.nan)),
+    "msd.mass": st.one_of(st.floats(max_value=0.0), not_finite),
+    "msd.damping": st.one_of(st.floats(max_value=-1e-9), not_finite),
+}
+
+
+@PROPERTY
+@given(st.sampled_from(sorted(INVALID)).flatmap(lambda name: st.tuples(st.just(name), INVALID[name])))
+def test_property_invalid_value_is_refused_naming_the_field(name_and_value):
+    name, value = name_and_value
+    if "." in name:
+        outer, inner = name.split(".")
+        changes = {outer: {inner: value}}
+    else:
+        changes = {name: value}
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", ScenarioWarning)
+        with pytest.raises(ValueError) as info:
+            load_scenario("msd", **changes)
+    assert str(info.value).startswith(f"{name}:"), str(info.value)
+    assert "allowed" in str(info.value) or "expected 1 value" in str(info.value), str(info.value)
