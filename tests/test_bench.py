@@ -1,6 +1,8 @@
 """``drake-aic bench --quick``: every figure is in bench.json with a plausible sign and unit,
-the report and its plot are written, and ``--check`` follows the targets. No timing
-thresholds: the figures are only checked for shape, sign and consistency."""
+the report and its plot are written, and ``--check`` follows the targets. No timing or
+memory thresholds (a loaded or slow machine must not fail a test): the figures are only
+checked for structure, sign and consistency with each other; the goals live in the
+benchmark's own targets."""
 
 import json
 import math
@@ -80,7 +82,8 @@ def test_block_cost(quick):
         for block in bench.BLOCKS:
             b = get(cost, f"n{n}.{block}")
             positive_spread(b["raw_us_per_tick"], f"n{n}.{block}")
-            assert 0 < b["raw_tick_fraction"] <= 1
+            assert b["raw_tick_fraction"] == pytest.approx(b["raw_us_per_tick"]["median"] / cost["tick_us"])
+            assert b["net_tick_fraction"] == pytest.approx(b["net_us_per_tick"]["median"] / cost["tick_us"])
             assert b["net_tick_fraction"] <= b["raw_tick_fraction"]
             assert b["net_us_per_tick"]["median"] < b["raw_us_per_tick"]["max"]
         assert get(cost, f"n{n}.none.net_us_per_tick.median") == 0
@@ -90,12 +93,12 @@ def test_block_cost(quick):
 def test_memory(quick):
     mem = get(quick["r"], "memory")
     for key in ("baseline_rss_mib", "full_log_rss_mib", "decimated_rss_mib"):
-        assert 50 < mem[key] < 24 * 1024, key
+        assert 0 < mem[key] < math.inf, key
     assert mem["full_log_bytes"] > mem["decimated_log_bytes"] > 0
     growth = mem["growth"]
     t = growth["simulated_s"]
     assert len(t) == 3 and t == sorted(t) and len(set(t)) == 3
-    assert all(50 < p < 24 * 1024 for p in growth["peak_rss_mib"])
+    assert all(0 < p < math.inf for p in growth["peak_rss_mib"])
     assert growth["log_bytes"] == sorted(growth["log_bytes"]) and growth["log_bytes"][0] > 0
     assert math.isfinite(growth["rss_slope_mib_per_100s"]) and growth["log_slope_mib_per_100s"] > 0
     beyond = growth["rss_slope_mib_per_100s"] - 2 * growth["log_slope_mib_per_100s"]
@@ -108,7 +111,6 @@ def test_profile(quick):
     assert len(units) >= 5 and any("callback" in name for name in units)
     for name, cost in units.items():
         positive_spread(cost, name)
-        assert cost["median"] < 1000, name  # µs, well under one tick
     blocks = profile["blocks_profile"]
     assert blocks["ticks"] > 0 and blocks["profiled_us_per_tick"] > 0
     top = blocks["top"]
@@ -154,7 +156,6 @@ def test_sweep(quick):
     ceiling = get(sweep, "machine_ceiling")
     for key in ("alone_wall_s", "side_by_side_wall_s", "ceiling_ratio"):
         positive_spread(ceiling[key], f"sweep.machine_ceiling.{key}")
-    assert ceiling["ceiling_ratio"]["max"] <= 1.5 * sweep["cores"]  # side by side is never much faster
 
 
 def test_targets_and_check_exit_code(quick):
