@@ -527,7 +527,8 @@ def measure_sweep(settings: Settings) -> dict:
             "quick": settings == QUICK,
             "cores": cores, "one_worker": figures(1), "all_cores": figures(cores),
             "speedup_ratio": _stats(np.divide(times[1], times[cores])),
-            "machine_ceiling": _parallel_ceiling(settings.sweep_duration_s / 3, settings.sweep_repeats, cores)}
+            # A whole number of 1 ms steps (a duration that is not is refused).
+            "machine_ceiling": _parallel_ceiling(round(settings.sweep_duration_s / 3, 3), settings.sweep_repeats, cores)}
 
 
 def scaling_child(duration: float) -> None:
@@ -870,9 +871,9 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     r["bench_wall_s"] = time.perf_counter() - start
     os.makedirs(out_dir, exist_ok=True)
     os.makedirs(os.path.dirname(os.path.abspath(report)), exist_ok=True)
-    with open(os.path.join(out_dir, "bench.json"), "w") as f:
-        json.dump(r, f, indent=2)
-        f.write("\n")
+    from drake_aic.outputs import write_json
+
+    write_json(os.path.join(out_dir, "bench.json"), r)  # strict JSON, written atomically
     figure = os.path.join(out_dir, "growth.png")
     plot_growth(r, figure)
     with open(report, "w") as f:

@@ -235,6 +235,9 @@ def main(argv=None):
         except UserError as e:
             print(f"drake-aic: error: {e}", file=sys.stderr)
             return 2
+        except KeyboardInterrupt:  # outside a run (a run saves its logs and returns its status)
+            print("drake-aic: interrupted", file=sys.stderr)
+            return 128 + signal.SIGINT
 
 
 if __name__ == "__main__":

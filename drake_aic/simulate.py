@@ -142,8 +142,9 @@ def stop_on_signals():
     """While active (main thread only), SIGINT and SIGTERM do not kill the process: they
     set a flag that ends a running :func:`simulate` after its current step with status
     ``interrupted``, and let a save in progress finish. A second Ctrl-C raises
-    KeyboardInterrupt as usual. Nested uses are no-ops. Yields a function that returns
-    the signal number received (or None)."""
+    KeyboardInterrupt as usual. Nested uses are no-ops. The flag is seen by a simulate()
+    in any thread of this process (e.g. the local lane of :func:`simulate_many`). Yields a
+    function that returns the signal number received (or None)."""
     global _handlers_installed
     if _handlers_installed or threading.current_thread() is not threading.main_thread():
         yield lambda: _stop_signal.signum
@@ -250,14 +251,20 @@ def collect(aic, context) -> dict:
     return data
 
 
+def _went_non_finite(rows: np.ndarray) -> np.ndarray:
+    """Where ``rows`` (entries × samples) is NaN, or ±inf in an entry that started finite
+    (an entry that starts infinite, such as τ⁻¹ = ∞ in the PID limit, may stay so)."""
+    return np.isnan(rows) | (np.isinf(rows) & np.isfinite(rows[:, :1]))
+
+
 def first_non_finite(data: dict, n: int):
-    """(time, description) of the earliest non-finite logged value, or None."""
+    """(time, description) of the earliest logged value that went non-finite, or None."""
     earliest = None
     for name, values in data.items():
-        if name == "t":
+        if name == "t" or np.size(values) == 0:
             continue
         rows = np.atleast_2d(values)
-        bad = ~np.isfinite(rows)
+        bad = _went_non_finite(rows)
         if not bad.any():
             continue
         k = int(np.flatnonzero(bad.any(axis=0))[0])
@@ -269,9 +276,9 @@ def first_non_finite(data: dict, n: int):
     return float(data["t"][earliest[0]]), earliest[1]
 
 
-def _non_finite_states(aic, context) -> list[str]:
-    """Names of the leaf systems whose state in ``context`` is non-finite."""
-    found = []
+def _leaf_states(aic, context) -> dict:
+    """Every leaf system's state in ``context`` (discrete groups and continuous), by name."""
+    states = {}
 
     def visit(system):
         if hasattr(system, "GetSystems"):
@@ -282,11 +289,18 @@ def _non_finite_states(aic, context) -> list[str]:
         values = [sub.get_discrete_state(i).value() for i in range(sub.num_discrete_state_groups())]
         if sub.num_continuous_states():
             values.append(sub.get_continuous_state_vector().CopyToVector())
-        if values and not np.isfinite(np.concatenate(values)).all():
-            found.append(system.get_name())
+        if values:
+            states[system.get_name()] = np.concatenate(values)
 
     visit(aic.diagram)
-    return found
+    return states
+
+
+def _non_finite_states(aic, context, initial: dict) -> list[str]:
+    """Names of the leaf systems whose state went non-finite since ``initial``."""
+    now = _leaf_states(aic, context)
+    return [name for name, values in now.items()
+            if _went_non_finite(np.stack([initial.get(name, values * 0.0), values], axis=1)).any()]
 
 
 class _Monitor:
@@ -298,20 +312,32 @@ class _Monitor:
         # Views into the context's discrete state (the Simulator updates it in place).
         self.views = [discrete.get_vector(i).get_value() for i in range(discrete.num_groups())]
         self.continuous = context.get_continuous_state_vector() if context.num_continuous_states() else None
+        self.initial = _leaf_states(aic, context)
+        # Entries that start infinite (τ⁻¹ = ∞ in the PID limit) may stay so; none may become NaN.
+        start = self._values()
+        self.finite_at_start = None if np.isfinite(start).all() else np.isfinite(start)
         self.checks = list(getattr(aic, "stop_checks", ()))
         self.every = max(1, int(round(0.1 / aic.scenario.time_step)))  # progress every 0.1 s simulated
         self.steps = 0
         self.ok = EventStatus.Succeeded()
 
+    def _values(self):
+        values = np.concatenate(self.views) if self.views else np.zeros(0)
+        if self.continuous is not None:
+            values = np.concatenate([values, self.continuous.CopyToVector()])
+        return values
+
+    def _diverged(self, values) -> bool:
+        if self.finite_at_start is None:
+            return not np.isfinite(values).all()
+        return bool(np.isnan(values).any() or not np.isfinite(values[self.finite_at_start]).all())
+
     def __call__(self, context):
         if _stop_signal.is_set():
             name = signal.Signals(_stop_signal.signum).name if _stop_signal.signum else "a signal"
             return self._end(StopRequest("interrupted", f"{name} received at t = {context.get_time():.6g} s"))
-        values = np.concatenate(self.views)
-        if self.continuous is not None:
-            values = np.concatenate([values, self.continuous.CopyToVector()])
-        if not np.isfinite(values).all():
-            where = ", ".join(_non_finite_states(self.aic, context)) or "the diagram"
+        if self._diverged(self._values()):
+            where = ", ".join(_non_finite_states(self.aic, context, self.initial)) or "the diagram"
             return self._end(
                 StopRequest("diverged", f"the state of {where} is non-finite at t = {context.get_time():.6g} s")
             )
@@ -368,8 +394,15 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Run:
     context = aic.create_context()
     # Room for every sample up front: a growing log would reallocate (and briefly double).
     samples = scenario.num_steps // scenario.log_every + 2
-    for logger in aic.loggers.values():
-        logger.FindMutableLog(context).Reserve(samples)
+    try:
+        for logger in aic.loggers.values():
+            logger.FindMutableLog(context).Reserve(samples)
+    except MemoryError:
+        raise RunTooLarge(
+            f"run size: this machine (or process limit) cannot hold {log_bytes(aic) / GIB:.2f} GiB of logs "
+            f"({samples:,} samples of {len(aic.loggers)} signals); allowed: less, e.g. a larger --set log_period "
+            "or a shorter duration"
+        ) from None
     end = scenario.num_steps * scenario.time_step
     with stop_on_signals(), progress_bar(end, desc=f"simulate {scenario.plant}", enabled=progress) as bar:
         monitor = _Monitor(aic, context, bar)
@@ -385,7 +418,7 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Run:
         except NonFiniteSignal as e:
             stop = StopRequest("diverged", str(e))
         except RuntimeError as e:
-            stop = _diverged_or_raise(aic, context, e)
+            stop = _diverged_or_raise(aic, context, monitor.initial, e)
         if stop is None:
             bar.update_to(end)
     data = collect(aic, context)
@@ -399,12 +432,12 @@ def simulate(scenario: Scenario, *, progress: bool = False) -> Run:
     return Run(scenario=scenario, data=data, summary=summary)
 
 
-def _diverged_or_raise(aic, context, error: RuntimeError) -> StopRequest:
+def _diverged_or_raise(aic, context, initial: dict, error: RuntimeError) -> StopRequest:
     """A block refused a value: status ``diverged`` if something in the run went non-finite
     (named from the logs or the state), else the error is internal and is raised again."""
     data = collect(aic, context)
     first = first_non_finite(data, aic.scenario.num_joints)
-    states = _non_finite_states(aic, context)
+    states = _non_finite_states(aic, context, initial)
     if first is None and not states:
         raise error
     where = f"{first[1]} is non-finite at t = {first[0]:.6g} s" if first else f"the state of {', '.join(states)} is non-finite"

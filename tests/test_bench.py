@@ -110,7 +110,13 @@ def test_profile(quick):
     units = profile["unit_costs_us"]
     assert len(units) >= 5 and any("callback" in name for name in units)
     for name, cost in units.items():
-        positive_spread(cost, name)
+        if "callback" in name:
+            # A difference of two timings (a tick with the empty Python update minus one
+            # without): on a loaded machine it can come out below zero, so no sign asserted.
+            assert -math.inf < cost["min"] <= cost["median"] <= cost["max"] < math.inf, name
+            assert len(cost["values"]) >= 2, name
+        else:
+            positive_spread(cost, name)
     blocks = profile["blocks_profile"]
     assert blocks["ticks"] > 0 and blocks["profiled_us_per_tick"] > 0
     top = blocks["top"]

@@ -249,8 +249,7 @@ def test_save_interrupted_while_writing_leaves_no_mixed_folder(tmp_path, monkeyp
         raise KeyboardInterrupt
 
     monkeypatch.setattr(np, "savez_compressed", interrupted)
-    with pytest.raises(KeyboardInterrupt):
-        main(["simulate", "msd", "--set", "duration=0.1", "--quiet", "--out", str(tmp_path)])
+    assert main(["simulate", "msd", "--set", "duration=0.1", "--quiet", "--out", str(tmp_path)]) == 130
     assert os.listdir(tmp_path) == []
 
 
