@@ -300,7 +300,7 @@ def _non_finite_states(aic, context, initial: dict) -> list[str]:
     """Names of the leaf systems whose state went non-finite since ``initial``."""
     now = _leaf_states(aic, context)
     return [name for name, values in now.items()
-            if _went_non_finite(np.stack([initial.get(name, values * 0.0), values], axis=1)).any()]
+            if _went_non_finite(np.stack([initial.get(name, np.zeros_like(values)), values], axis=1)).any()]
 
 
 class _Monitor:

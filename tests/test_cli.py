@@ -254,13 +254,26 @@ def test_save_interrupted_while_writing_leaves_no_mixed_folder(tmp_path, monkeyp
 
 
 def test_demo_writes_one_complete_run(tmp_path, monkeypatch, capsys):
-    """The demo's files (with a 0.2 s scenario here), twice into the same folder."""
+    """The demo's files (with a 0.2 s scenario here), into a folder holding a previous demo."""
     import drake_aic.experiments.panda as panda_experiments
 
     short = load_scenario("panda", ["duration=0.2"])
     monkeypatch.setattr(panda_experiments, "demo_scenario", lambda: short)
-    for _ in range(2):
-        assert main(["demo", "--quiet", "--out", str(tmp_path)]) == 0
+    for name in ("summary.json", "panda_diagram.svg", "pick_and_place.png"):
+        (tmp_path / name).write_text("the previous demo")
+    (tmp_path / "notes.txt").write_text("not a run file")
+    monkeypatch.setattr(export.shutil, "which", lambda name: None)  # no Graphviz: .dot only (and faster)
+
+    def plot(run, path):  # the figure's content is not what this test is about (matplotlib is slow)
+        assert path.endswith(".png") and os.path.dirname(path) == str(tmp_path)
+        with open(path, "wb") as f:
+            f.write(b"\x89PNG\r\n\x1a\n")
+
+    monkeypatch.setattr(panda_experiments, "plot_pick_and_place", plot)
+    assert main(["demo", "--quiet", "--out", str(tmp_path)]) == 0
+    assert not (tmp_path / "panda_diagram.svg").exists()  # the previous demo's rendering is gone
+    assert (tmp_path / "notes.txt").read_text() == "not a run file"  # other files are left alone
+    assert (tmp_path / "pick_and_place.png").read_bytes()[:4] == b"\x89PNG"
     names = sorted(os.listdir(tmp_path))
     assert {"pick_and_place.png", "panda_diagram.dot", "summary.json", "trajectory.npz"} <= set(names)
     assert not [n for n in names if n.startswith(".")], names

@@ -64,6 +64,12 @@ def test_complete_run_says_so():
     assert _same_length(run.data) == 201
 
 
+def test_infinite_tau_inverse_is_a_mode_not_a_divergence():
+    """τ⁻¹ = ∞ (the PID limit) is state and log that start infinite; the run is complete."""
+    run = simulate(load_scenario("msd", ["duration=0.2", "tau_inv=.inf"]))
+    assert run.status == "complete" and np.isinf(run.data["tau_inverse"]).all()
+
+
 @pytest.mark.parametrize("controller", ["aic", "pid"])
 @pytest.mark.parametrize("value, entry, label", [(np.nan, 0, "joint 1 position (o)"), (np.inf, 1, "joint 1 velocity (o')")])
 def test_non_finite_observation_stops_the_run_naming_port_joint_and_time(bad_sensor, controller, value, entry, label):
