@@ -49,12 +49,23 @@ from drake_aic.targets import add_target_source
 
 
 @dataclass
+class StopRequest:
+    """Why a run ends before its duration: a status (``fault_stopped``, ``diverged``, ...;
+    see :data:`drake_aic.simulate.STATUSES`) and a message for ``summary.json``."""
+
+    status: str
+    message: str
+
+
+@dataclass
 class AicDiagram:
     """A built diagram, its scenario, and handles to what a user logs and tunes.
 
     ``stop_checks``: callables ``check(root_context)`` that :func:`drake_aic.simulate.simulate`
-    calls after every step; one that returns a ``StopRequest`` (e.g. status
-    ``fault_stopped``) ends the run there, its logs saved. Empty by default.
+    calls after every step (from its Simulator monitor); one that returns a
+    :class:`StopRequest` (e.g. status ``fault_stopped``) ends the run there, its logs
+    saved, and ``None`` lets it go on. Empty by default; a block that decides to stop the
+    run (a fault monitor's safe stop) appends one where it is added to the diagram.
     """
 
     diagram: Diagram

@@ -23,13 +23,14 @@ In every case the logs up to the last simulated step are kept (all arrays trunca
 same number of samples). Any other exception is an internal error and propagates.
 
 The stop hook: ``AicDiagram.stop_checks`` is a list of callables ``check(root_context)``
-that return ``None`` to go on or a :class:`StopRequest` (``status``, ``message``) to end
-the run after the current step; :func:`simulate` calls them from its Simulator monitor
+that return ``None`` to go on or a :class:`~drake_aic.diagram.StopRequest` (``status``,
+``message``) to end the run after the current step; :func:`simulate` calls them from its Simulator monitor
 after every step. A fault monitor that decides on a safe stop appends one, e.g.
 ``aic.stop_checks.append(lambda c: StopRequest("fault_stopped", "...") if port.Eval(...)[0] else None)``.
 
-The monitor (``Simulator.set_monitor``) costs about 5 µs per step with no stop checks
-(on the msd, whose step costs about 115 µs: see the README).
+The monitor (``Simulator.set_monitor``) costs about 4 µs per step with no stop checks,
+and the observation guard about 6 µs (measured on the msd, whose step costs about 125 µs,
+and on the Panda, about 210 µs; README, "Runs, statuses and exit codes").
 """
 
 import math
@@ -47,20 +48,14 @@ from pydrake.systems.framework import EventStatus
 
 from drake_aic import metrics
 from drake_aic.config import Scenario
-from drake_aic.diagram import build_diagram
+from drake_aic.diagram import StopRequest, build_diagram
 from drake_aic.finite_guard import NonFiniteSignal
 
 STATUSES = ("complete", "diverged", "interrupted", "fault_stopped")
+__all__ = ["STATUSES", "Run", "RunTooLarge", "StopRequest", "check_run_size", "collect", "log_bytes",
+           "progress_bar", "simulate", "simulate_many", "stop_on_signals", "summarize"]
 RUN_FILES = ("trajectory.npz", "summary.json")
 GIB = 2**30
-
-
-@dataclass
-class StopRequest:
-    """Why a run ends before its duration: a status of :data:`STATUSES` and a message."""
-
-    status: str
-    message: str
 
 
 class RunTooLarge(ValueError):
