@@ -491,7 +491,7 @@ def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None
         data = _merge(data, read_yaml_file(config_file, "--config"))
     data = _merge(data, parse_overrides(overrides))
     data = _merge(data, changes)
-    if shipped and data.get("plant", name_or_path) != name_or_path:
+    if shipped and data.get("plant", name_or_path) != name_or_path and data.get("plant") in PLANTS:
         raise ValueError(
             f"plant: '{data.get('plant')}' would run the shipped '{name_or_path}' scenario (its gains, limits and "
             f"initial state) on another plant; allowed: plant: {name_or_path}, or start from the "
