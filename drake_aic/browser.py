@@ -43,7 +43,10 @@ def find_chromium() -> str | None:
     return None
 
 
-def screenshot(html: str, png: str, *, width: int = 1024, height: int = 768, wait_ms: int = 3000) -> str:
+def screenshot(
+    html: str, png: str, *, width: int = 1024, height: int = 768, wait_ms: int = 3000, timeout_s: float = 120.0,
+    attempts: int = 2,
+) -> str:
     """Renders ``html`` (a local file) to ``png`` and returns ``png``.
 
     Args:
@@ -52,6 +55,9 @@ def screenshot(html: str, png: str, *, width: int = 1024, height: int = 768, wai
         width, height: the window, in pixels.
         wait_ms: Chromium's virtual time budget before the shot: time for the page's
             scripts to build the scene.
+        timeout_s, attempts: a Chromium that has not written the image after
+            ``timeout_s`` is killed and started again, ``attempts`` times in all (on a
+            heavily loaded machine headless Chromium was seen to hang once in a while).
 
     Raises:
         FileNotFoundError: no Chromium on PATH (install the Debian package ``chromium``)
@@ -65,17 +71,26 @@ def screenshot(html: str, png: str, *, width: int = 1024, height: int = 768, wai
     if not page.is_file():
         raise FileNotFoundError(f"{html}: no such page")
     target = Path(png).resolve()
-    with tempfile.TemporaryDirectory(prefix="drake-aic-chromium-") as profile:
-        cmd = [
-            browser,
-            *_OFFLINE_FLAGS,
-            f"--user-data-dir={profile}",
-            f"--window-size={width},{height}",
-            f"--virtual-time-budget={wait_ms}",
-            f"--screenshot={target}",
-            page.as_uri(),
-        ]
-        done = subprocess.run(cmd, capture_output=True, text=True, timeout=300, env={**os.environ, "HOME": profile})
-    if done.returncode != 0 or not target.is_file():
-        raise RuntimeError(f"chromium could not render {html} (exit {done.returncode}): {done.stderr[-2000:]}")
-    return str(target)
+    failures = []
+    for _ in range(attempts):
+        with tempfile.TemporaryDirectory(prefix="drake-aic-chromium-") as profile:
+            cmd = [
+                browser,
+                *_OFFLINE_FLAGS,
+                f"--user-data-dir={profile}",
+                f"--window-size={width},{height}",
+                f"--virtual-time-budget={wait_ms}",
+                f"--screenshot={target}",
+                page.as_uri(),
+            ]
+            try:
+                done = subprocess.run(
+                    cmd, capture_output=True, text=True, timeout=timeout_s, env={**os.environ, "HOME": profile}
+                )
+            except subprocess.TimeoutExpired:  # subprocess.run has killed it
+                failures.append(f"no image after {timeout_s:g} s")
+                continue
+        if done.returncode == 0 and target.is_file():
+            return str(target)
+        failures.append(f"exit {done.returncode}: {done.stderr[-1500:]}")
+    raise RuntimeError(f"chromium could not render {html} ({attempts} attempts): " + " | ".join(failures))

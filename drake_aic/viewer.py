@@ -108,27 +108,21 @@ def record(meshcat, *, config: ViewerConfig, live: bool) -> None:
 
 def write_replay(meshcat, path: str) -> str:
     """Publishes the recording and writes the standalone replay to ``path`` (atomically)."""
+    from drake_aic.outputs import write_atomic
+
     meshcat.PublishRecording()
     html = meshcat.StaticHtml()
-    folder = os.path.dirname(os.path.abspath(path))
-    os.makedirs(folder, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=".replay-", suffix=".html", dir=folder)
-    try:
-        with os.fdopen(fd, "w", encoding="utf-8") as f:
+    os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
+
+    def write(tmp):
+        with open(tmp, "w", encoding="utf-8") as f:
             f.write(html)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
-    return path
+
+    return write_atomic(path, write)
 
 
 def simulate_watched(scenario, *, live: bool = False, html: str | None = None, screenshot: str | None = None,
-                     config: ViewerConfig = ViewerConfig()):
+                     config: ViewerConfig = ViewerConfig(), progress: bool = False):
     """Simulates ``scenario`` drawn into a local Meshcat; returns ``(run, meshcat)``.
 
     Args:
@@ -139,6 +133,7 @@ def simulate_watched(scenario, *, live: bool = False, html: str | None = None, s
         screenshot: write a PNG of the scene at the end of the run there (headless
             Chromium, :func:`drake_aic.browser.screenshot`).
         config: frame period and pace.
+        progress: a progress bar on stderr (see :func:`drake_aic.simulate.simulate`).
     """
     import sys
     from dataclasses import replace
@@ -152,7 +147,7 @@ def simulate_watched(scenario, *, live: bool = False, html: str | None = None, s
     else:
         config = replace(config, realtime_rate=0.0)
     record(meshcat, config=config, live=live or screenshot is not None)
-    run = simulate(scenario, meshcat=meshcat, viewer=config)
+    run = simulate(scenario, meshcat=meshcat, viewer=config, progress=progress)
     if screenshot is not None:
         from drake_aic.browser import screenshot as take
 
