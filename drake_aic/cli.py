@@ -1,4 +1,4 @@
-"""The ``drake-aic`` command line: simulate, diagram, reproduce, demo, bench."""
+"""The ``drake-aic`` command line: simulate, diagram, sweep, reproduce, demo, bench."""
 
 import argparse
 import json
@@ -83,6 +83,36 @@ def cmd_demo(args):
     print(f"\nwrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'summary.json')}, {figure}, " + ", ".join(diagram_files))
 
 
+def _grid_axis(text: str):
+    """``key=v1,v2,...`` → (key, [typed values]); the values are read once, as a YAML flow list."""
+    from pydrake.common.yaml import yaml_load
+
+    if "=" not in text:
+        raise ValueError(f"--grid: expected key=v1,v2,..., got '{text}'")
+    key, values = text.split("=", 1)
+    try:
+        parsed = yaml_load(data=f"value: [{values}]")["value"]
+    except RuntimeError as e:
+        raise ValueError(f"--grid {key}: '{values}' is not a comma-separated list of values ({e})") from None
+    return key.strip(), parsed
+
+
+def cmd_sweep(args):
+    from drake_aic.sweep import grid, run_sweep
+
+    axes = dict(_grid_axis(g) for g in args.grid)
+    if len(axes) != len(args.grid):
+        raise ValueError("--grid: each key may be given once")
+    base = load_scenario(args.scenario, args.set, config_file=args.config)
+    points = grid(base, axes, zip_axes=args.zip, seeds=args.seeds)
+    result = run_sweep(points, args.out, scheduler=args.scheduler, workers=args.workers,
+                       keep_trajectory="trajectory" in args.keep, force=args.force)
+    counts = result["status"].value_counts().to_dict() if len(result) else {}
+    print(f"{len(result)} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
+          f"wrote {os.path.join(args.out, 'results.parquet')} and {os.path.join(args.out, 'results.csv')}")
+    return 0 if counts.get("complete", 0) == len(result) else 1
+
+
 def cmd_bench(args):
     from drake_aic.bench import main as bench_main
 
@@ -117,6 +147,22 @@ def build_parser():
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
     p.add_argument("--out", default="out/demo")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("sweep", help="run a grid of scenarios on Dask; write DIR/results.parquet and results.csv")
+    p.add_argument("scenario", help="a shipped scenario (msd, panda) or a YAML file")
+    p.add_argument("--config", help="YAML file whose fields override the scenario")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one field (YAML value)")
+    p.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+                   help="an axis of the sweep (values as YAML: 1,2,.inf or [1,2],[3,4]); several multiply")
+    p.add_argument("--zip", action="store_true", help="take the i-th value of every --grid together instead of all combinations")
+    p.add_argument("--seeds", type=int, default=None, metavar="N", help="repeat every point with seed 0 ... N-1")
+    p.add_argument("--out", required=True, help="output folder (runs/, results.parquet, results.csv)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    p.add_argument("--keep", action="append", default=[], choices=["trajectory"], help="also write runs/<id>.npz")
+    p.add_argument("--force", action="store_true", help="rerun runs already in --out")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
     p.add_argument("--quick", action="store_true", help="short runs, few repeats (indicative figures, under a minute)")

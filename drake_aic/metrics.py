@@ -43,6 +43,15 @@ def overshoot(t, q, target) -> float:
     return worst
 
 
+def overshoot_rad(t, q, target) -> float:
+    """Largest excursion past the goal in the units of q (rad or m), over the same steps
+    as :func:`overshoot` (a step of a few mrad makes the fraction large, not this)."""
+    worst = 0.0
+    for _, _, qs, goal, step in _per_segment_joint(t, q, target):
+        worst = max(worst, float(np.max((qs - goal) * np.sign(step))))
+    return worst
+
+
 def settling_time(t, q, target, band=SETTLING_BAND) -> float:
     """Time after each target switch until |q − μ_d| stays within ``band``·|step|; worst over
     joints and segments. ``inf`` if some joint never settles before its segment ends."""
@@ -67,6 +76,7 @@ def summarize(t, q, target) -> dict:
     return {
         "mae": mae(q, target),
         "overshoot": overshoot(t, q, target),
+        "overshoot_rad": overshoot_rad(t, q, target),
         "settling_time": settling_time(t, q, target),
         "final_error": final_error(q, target),
     }

@@ -30,13 +30,6 @@ def sigma_mu_03():
     return _step("sigma_mu_inv=0.3")
 
 
-def _overshoot_rad(run):
-    """Per joint, the largest excursion past the goal (rad) of a single step."""
-    q, target = run.data["q"], run.data["target"]
-    direction = np.sign(target[:, 0] - q[:, 0])
-    return np.max((q - target) * direction[:, None], axis=1)
-
-
 def test_tuned_aic_reaches_the_step_goal_on_every_joint(tuned):
     # Measured: max |μ_d − q| over the last second (5–6 s) is 0.0067 rad (joint 4;
     # joint 2: 0.0056, the others < 0.001). The AIC approaches the goal along its
@@ -75,7 +68,7 @@ def test_sigma_mu_0_3_oscillates_more_than_0_1_but_has_the_lower_mae(tuned, sigm
     # The MAE orders the other way, 0.0355 vs 0.0445 rad: the stronger prior gets
     # the arm to the goal sooner and the MAE rewards that more than it penalises
     # the oscillation (docs/results.md reports the same on the pick-and-place).
-    over_01, over_03 = _overshoot_rad(tuned).max(), _overshoot_rad(sigma_mu_03).max()
+    over_01, over_03 = tuned.summary["overshoot_rad"], sigma_mu_03.summary["overshoot_rad"]
     assert over_03 > 2.0 * over_01, (over_03, over_01)
     assert sigma_mu_03.summary["overshoot"] > 10.0 * tuned.summary["overshoot"]
     assert sigma_mu_03.summary["mae"] < tuned.summary["mae"]

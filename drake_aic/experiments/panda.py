@@ -103,29 +103,13 @@ def _fmt_list(values) -> str:
 
 
 # ============================================================================ workers
-def _overshoot_rad(q, target, min_step) -> float:
-    """Largest excursion past the goal (rad), worst over joints and target segments."""
-    change = np.flatnonzero(np.any(np.diff(target, axis=1) != 0, axis=0)) + 1
-    starts = np.concatenate([[0], change])
-    stops = np.concatenate([change, [target.shape[1]]])
-    worst = 0.0
-    for a, b in zip(starts, stops):
-        step = target[:, a] - q[:, a]
-        for j in np.flatnonzero(np.abs(step) >= min_step):
-            worst = max(worst, float(np.max((q[j, a:b] - target[j, a]) * np.sign(step[j]))))
-    return worst
-
-
 def _measure(run) -> dict:
     """The figures of one run that the report uses (all measured on the true q)."""
-    from drake_aic import metrics
-
     d, s = run.data, run.summary
     n = run.scenario.num_joints
     err = np.abs(d["target"] - d["q"])
-    out = {k: s[k] for k in ("mae", "overshoot", "settling_time", "final_error", "clipped_steps", "torque_finite")}
+    out = {k: s[k] for k in ("mae", "overshoot", "overshoot_rad", "settling_time", "final_error", "clipped_steps", "torque_finite")}
     out["mae_joint"] = err.mean(axis=1).tolist()
-    out["overshoot_rad"] = _overshoot_rad(d["q"], d["target"], metrics.MIN_STEP)
     out["effort_limited_steps"] = int(sum(s.get("effort_limited_steps", [0])))
     out["rate_limited_steps"] = int(sum(s.get("rate_limited_steps", [0])))
     out["max_abs_actuation"] = np.abs(d["actuation"]).max(axis=1).tolist()

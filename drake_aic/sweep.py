@@ -1,0 +1,349 @@
+"""Sweeps: a plan of typed Scenarios run on Dask distributed, results in one tidy table.
+
+A sweep is a list of :class:`Point` (a validated :class:`~drake_aic.config.Scenario` and
+the fields that vary across the sweep). :func:`grid` builds one from a base scenario and
+typed axes (``{"tau_inv": [1.0, 2.0], "msd.mass": [1.0, 2.0]}``), every point through
+the typed loader (:func:`apply`), so a wrong key or value is an error naming the field.
+
+:class:`Runner` submits the points to a Dask cluster: by default an embedded
+``LocalCluster`` with one single-threaded worker process per core (shut down after),
+or an existing cluster at ``scheduler`` (``tcp://HOST:PORT``, default
+``$DASK_SCHEDULER_ADDRESS``) started with ``dask scheduler`` and ``dask worker``.
+Workers receive scenarios and return numbers (and, when asked, arrays); they build
+their own Drake diagrams. A run that raises or diverges comes back as a row with its
+``status`` and ``message``; it never ends the sweep.
+
+:func:`run_sweep` names each run by :func:`run_id` (a content hash of its resolved
+scenario and the package version) and writes ``DIR/runs/<id>.json`` as each run
+finishes, so a sweep stopped with Ctrl-C and started again runs only what is missing
+(``force=True`` reruns everything). The table ``DIR/results.parquet`` and
+``DIR/results.csv`` has one row a run: every varied field, the seed, every metric,
+status, message, wall time and versions.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import importlib.metadata
+import itertools
+import json
+import math
+import os
+import platform
+import time
+from dataclasses import dataclass, field
+from typing import Any, Callable, Mapping, Sequence
+
+import numpy as np
+
+from drake_aic.config import Scenario, json_safe, scenario_from_dict
+
+STATUSES = ("complete", "diverged", "error")
+
+
+def _version(package: str) -> str:
+    try:
+        return importlib.metadata.version(package)
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown"
+
+
+VERSION = _version("drake-aic")
+
+
+# ---------------------------------------------------------------------------- plans
+@dataclass(frozen=True)
+class Point:
+    """One run of a sweep: its scenario and the fields varied to reach it (key → value)."""
+
+    scenario: Scenario
+    varied: Mapping[str, Any] = field(default_factory=dict)
+
+
+def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
+    """``scenario`` with typed ``changes`` (dotted keys for nested fields: ``msd.mass``)
+    layered over it and loaded again through the typed loader (validated; a scalar for a
+    per-joint field is a one-element list)."""
+    data = dataclasses.asdict(scenario)
+    for key, value in changes.items():
+        parts = key.split(".")
+        target = data
+        for part in parts[:-1]:
+            if not isinstance(target.get(part), dict):
+                raise ValueError(f"{key}: '{part}' is not a nested field of the scenario")
+            target = target[part]
+        target[parts[-1]] = value
+    return scenario_from_dict(data)
+
+
+def grid(base: Scenario, axes: Mapping[str, Sequence], *, zip_axes: bool = False, seeds: int | None = None) -> list[Point]:
+    """The points of a sweep over ``axes`` (field → values): their Cartesian product, or
+    with ``zip_axes`` the i-th value of every axis together (all axes equally long).
+    ``seeds`` N repeats every point with seed 0 … N−1 (a ``seed`` axis is then an error)."""
+    keys = list(axes)
+    values = [list(axes[k]) for k in keys]
+    for k, v in zip(keys, values):
+        if len(v) == 0:
+            raise ValueError(f"--grid {k}: no values given")
+    if zip_axes:
+        lengths = {len(v) for v in values}
+        if len(lengths) > 1:
+            raise ValueError(f"--zip: every --grid needs as many values; got {dict(zip(keys, map(len, values)))}")
+        combos = list(zip(*values))
+    else:
+        combos = list(itertools.product(*values))
+    if seeds is not None:
+        if seeds < 1:
+            raise ValueError(f"--seeds: {seeds} is not allowed; allowed: an integer >= 1")
+        if "seed" in keys:
+            raise ValueError("--seeds: 'seed' is also a --grid axis; use one of them")
+        keys = keys + ["seed"]
+        combos = [c + (s,) for c in combos for s in range(seeds)]
+    points = []
+    for combo in combos:
+        scenario = apply(base, dict(zip(keys, combo)))
+        # The varied values as the scenario holds them (typed), not as they were given.
+        points.append(Point(scenario, {k: _field(scenario, k) for k in keys}))
+    return points
+
+
+def _field(scenario: Scenario, key: str):
+    value = scenario
+    for part in key.split("."):
+        value = getattr(value, part)
+    return list(value) if isinstance(value, list) else value
+
+
+def run_id(scenario: Scenario) -> str:
+    """Content hash of the resolved scenario and the package version (16 hex digits)."""
+    text = json.dumps(scenario.resolved(), sort_keys=True) + "|drake-aic " + VERSION
+    return hashlib.sha256(text.encode()).hexdigest()[:16]
+
+
+# ---------------------------------------------------------------------------- one run (on a worker)
+def metrics_of(summary: dict) -> dict:
+    """The scalar metrics of a summary (per-joint counts summed over joints)."""
+    out = {}
+    for key, value in summary.items():
+        if key == "config":
+            continue
+        out[key] = int(sum(value)) if isinstance(value, list) else value
+    return out
+
+
+def _status(summary: dict) -> tuple[str, str]:
+    # simulate() may report its own status; until it does, a finished run is complete
+    # unless its torque or tracking error stopped being finite.
+    if "status" in summary:
+        return summary["status"], summary.get("message", "")
+    if not summary.get("torque_finite", True) or not math.isfinite(summary.get("mae", 0.0)):
+        return "diverged", "the torque or the tracking error is not finite"
+    return "complete", ""
+
+
+def run_one(scenario: Scenario, keep: Sequence[str] | None = None, measure: Callable | None = None) -> dict:
+    """Worker side: simulates ``scenario`` and returns ``{id, status, message, wall_time,
+    metrics, data}``; ``data`` holds the arrays named in ``keep`` (``("*",)``: all,
+    ``None``: none) and ``metrics`` the summary's scalars plus ``measure(run)`` if given."""
+    from drake_aic.simulate import simulate
+
+    start = time.perf_counter()
+    row = {"id": run_id(scenario), "status": "error", "message": "", "metrics": {}, "data": None, "summary": None}
+    try:
+        run = simulate(scenario)
+        row["status"], row["message"] = _status(run.summary)
+        row["summary"] = run.summary
+        row["metrics"] = metrics_of(run.summary)
+        if measure is not None:
+            row["metrics"].update(measure(run))
+        if keep is not None:
+            row["data"] = run.data if tuple(keep) == ("*",) else {k: run.data[k] for k in keep if k in run.data}
+    except Exception as e:  # a failed run is a row, never the end of the sweep
+        row["status"], row["message"] = "error", f"{type(e).__name__}: {e}"
+    row["wall_time"] = time.perf_counter() - start
+    return row
+
+
+# ---------------------------------------------------------------------------- the cluster
+class Runner:
+    """A Dask client on an embedded LocalCluster (default) or an existing scheduler.
+
+    Use as a context manager; ``submit`` returns a Dask future of :func:`run_one`'s dict.
+    Identical submissions (same scenario, keep and measure) share one future."""
+
+    def __init__(self, scheduler: str | None = None, workers: int | None = None):
+        from distributed import Client, LocalCluster
+
+        scheduler = scheduler or os.environ.get("DASK_SCHEDULER_ADDRESS") or None
+        self._cluster = None
+        if scheduler is None:
+            n = workers or os.cpu_count() or 1
+            self._cluster = LocalCluster(
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, memory_limit=0
+            )
+            self.client = Client(self._cluster)
+        else:
+            self.client = Client(scheduler)
+        self.address = self.client.scheduler.address
+
+    @property
+    def embedded(self) -> bool:
+        return self._cluster is not None
+
+    def submit(self, scenario: Scenario, *, keep=None, measure=None, priority: int = 0):
+        tag = hashlib.sha256(repr((tuple(keep) if keep is not None else None, getattr(measure, "__qualname__", None))).encode())
+        key = f"run-{run_id(scenario)}-{tag.hexdigest()[:8]}"
+        return self.client.submit(run_one, scenario, keep, measure, key=key, priority=priority, pure=False)
+
+    def map(self, scenarios, *, keep=None, measure=None, progress: str | None = None) -> list[dict]:
+        """Runs every scenario; returns their rows in order (a progress bar if ``progress`` names it)."""
+        futures = [self.submit(s, keep=keep, measure=measure) for s in scenarios]
+        rows = {}
+        with _Progress(len(futures), progress) as bar:
+            for future in _as_completed(futures):
+                rows[future.key] = future.result()
+                bar.update(rows[future.key]["status"])
+        return [rows[f.key] for f in futures]
+
+    def close(self):
+        self.client.close()
+        if self._cluster is not None:
+            self._cluster.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+
+def _as_completed(futures):
+    from distributed import as_completed
+
+    unique = {f.key: f for f in futures}
+    return as_completed(list(unique.values()))
+
+
+class _Progress:
+    """tqdm bar of runs done (failed ones counted in the postfix) with the ETA; off if desc is None."""
+
+    def __init__(self, total: int, desc: str | None, initial: int = 0):
+        self.failed = 0
+        self.bar = None
+        if desc is not None:
+            from tqdm import tqdm
+
+            self.bar = tqdm(total=total, initial=initial, desc=desc, unit="run", dynamic_ncols=True)
+            self.bar.set_postfix(failed=0)
+
+    def update(self, status: str):
+        self.failed += status != "complete"
+        if self.bar is not None:
+            self.bar.set_postfix(failed=self.failed, refresh=False)
+            self.bar.update(1)
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        if self.bar is not None:
+            self.bar.close()
+
+
+# ---------------------------------------------------------------------------- sweeps on disk
+def _write_atomic(path: str, write) -> None:
+    tmp = f"{path}.tmp{os.getpid()}"
+    write(tmp)
+    os.replace(tmp, path)
+
+
+def _save_row(out_dir: str, point: Point, row: dict) -> None:
+    runs = os.path.join(out_dir, "runs")
+    if row["data"] is not None:
+        def write_npz(p):
+            with open(p, "wb") as f:
+                np.savez_compressed(f, **row["data"])
+
+        _write_atomic(os.path.join(runs, f"{row['id']}.npz"), write_npz)
+    record = {k: row[k] for k in ("id", "status", "message", "wall_time", "metrics")}
+    record["varied"] = dict(point.varied)
+    record["scenario"] = point.scenario.resolved()
+    record["versions"] = versions()
+
+    def write(p):
+        with open(p, "w") as f:
+            json.dump(json_safe(record), f, indent=1)
+
+    _write_atomic(os.path.join(runs, f"{row['id']}.json"), write)
+
+
+def versions() -> dict:
+    return {"drake_aic": VERSION, "drake": _version("drake"), "python": platform.python_version()}
+
+
+def _done(out_dir: str, rid: str, trajectory: bool) -> dict | None:
+    path = os.path.join(out_dir, "runs", f"{rid}.json")
+    if not os.path.exists(path) or (trajectory and not os.path.exists(path[:-5] + ".npz")):
+        return None
+    with open(path) as f:
+        return json.load(f)
+
+
+def _cell(value):
+    """A table cell: a one-element list is its element; ``"inf"`` strings become floats."""
+    if isinstance(value, list) and len(value) == 1:
+        value = value[0]
+    if isinstance(value, str) and value in ("inf", "-inf", "nan"):
+        return float(value)
+    if isinstance(value, list):
+        return json.dumps(value)
+    return value
+
+
+def table(records: list[dict], varied: Sequence[str]):
+    """The tidy pandas table of run records (one row a run)."""
+    import pandas as pd
+
+    rows = []
+    for r in records:
+        row = {"run_id": r["id"]}
+        for key in varied:
+            row[key] = _cell(r["varied"][key])
+        row["seed"] = r["scenario"]["seed"]
+        row.update({k: _cell(v) for k, v in r["metrics"].items()})
+        row.update(status=r["status"], message=r["message"], wall_time=r["wall_time"])
+        row.update({f"version_{k}": v for k, v in r["versions"].items()})
+        rows.append(row)
+    return pd.DataFrame(rows)
+
+
+def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = None, scheduler: str | None = None,
+              workers: int | None = None, keep_trajectory: bool = False, force: bool = False,
+              progress: bool = True):
+    """Runs ``points`` (skipping runs already in ``out_dir`` unless ``force``), writes
+    ``results.parquet`` and ``results.csv`` (also when interrupted: what is done) and
+    returns the table."""
+    os.makedirs(os.path.join(out_dir, "runs"), exist_ok=True)
+    varied = list(dict.fromkeys(k for p in points for k in p.varied if k != "seed"))
+    ids = [run_id(p.scenario) for p in points]
+    records = {} if force else {i: r for i in ids if (r := _done(out_dir, i, keep_trajectory)) is not None}
+    todo = {i: p for i, p in zip(ids, points) if i not in records}
+    own = runner is None and todo
+    try:
+        if todo:
+            runner = runner or Runner(scheduler, workers)
+            futures = {runner.submit(p.scenario, keep=("*",) if keep_trajectory else None): i for i, p in todo.items()}
+            with _Progress(len(set(ids)), "sweep" if progress else None, initial=len(records)) as bar:
+                for future in _as_completed(list(futures)):
+                    row = future.result()
+                    _save_row(out_dir, todo[row["id"]], row)
+                    records[row["id"]] = _done(out_dir, row["id"], False)
+                    bar.update(row["status"])
+    finally:
+        if own and runner is not None:
+            runner.close()
+        result = table([records[i] for i in dict.fromkeys(ids) if i in records], varied)
+        _write_atomic(os.path.join(out_dir, "results.parquet"), lambda p: result.to_parquet(p, index=False))
+        _write_atomic(os.path.join(out_dir, "results.csv"), lambda p: result.to_csv(p, index=False))
+    return result

@@ -1,0 +1,133 @@
+"""The sweep runner: typed plans, rows for failed runs, resumable output, a real Dask cluster."""
+
+import contextlib
+import json
+import os
+import pathlib
+import socket
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pandas as pd
+import pytest
+
+from drake_aic.cli import main
+from drake_aic.config import load_scenario
+from drake_aic.simulate import simulate
+from drake_aic.sweep import apply, grid, run_id, run_sweep
+
+DASK = pathlib.Path(sys.executable).parent / "dask"
+
+
+def test_grid_is_typed_product_zip_and_seeds():
+    base = load_scenario("msd", duration=0.1)
+    points = grid(base, {"tau_inv": [1, 2.5], "msd.mass": [1, 2]})
+    assert len(points) == 4
+    assert [p.varied["tau_inv"] for p in points] == [[1.0], [1.0], [2.5], [2.5]]
+    assert points[1].scenario.msd.mass == 2.0 and points[1].scenario.tau_inv == [1.0]
+    zipped = grid(base, {"tau_inv": [1, 2.5], "msd.mass": [1, 2]}, zip_axes=True)
+    assert [(p.scenario.tau_inv[0], p.scenario.msd.mass) for p in zipped] == [(1.0, 1.0), (2.5, 2.0)]
+    seeded = grid(base, {"tau_inv": [1]}, seeds=3)
+    assert [p.scenario.seed for p in seeded] == [0, 1, 2]
+    assert len({run_id(p.scenario) for p in seeded}) == 3
+    with pytest.raises(ValueError, match="--zip"):
+        grid(base, {"tau_inv": [1, 2], "kappa_a": [1]}, zip_axes=True)
+    with pytest.raises(ValueError, match="tau_inv"):
+        grid(base, {"tau_inv": [-1]})
+    with pytest.raises(ValueError, match="kappa_x"):
+        apply(base, {"kappa_x": 1})
+
+
+def test_run_id_is_the_content_of_the_resolved_scenario():
+    base = load_scenario("msd", duration=0.1)
+    assert run_id(base) == run_id(base.replace(tau_inv=[1.0]))  # the shipped value: the same run
+    assert run_id(base) != run_id(base.replace(tau_inv=[1.5]))
+
+
+def _metrics_match(row, scenario):
+    summary = simulate(scenario).summary
+    for key in ("mae", "overshoot", "overshoot_rad", "final_error", "clipped_steps"):
+        assert row[key] == pytest.approx(summary[key], rel=1e-12, abs=0), key
+
+
+def test_embedded_sweep_records_errors_and_resumes(tmp_path):
+    base = load_scenario("msd", duration=0.6, action_limit=[float("inf")])
+    points = grid(base, {"kappa_a": [500, 1e7]})  # 1e7 diverges: the controller refuses a non-finite input
+    result = run_sweep(points, str(tmp_path), workers=1, progress=False)
+    assert list(result["status"]) == ["complete", "error"]
+    assert "non-finite" in result["message"][1] and np.isnan(result["mae"][1])
+    _metrics_match(result.iloc[0], points[0].scenario)
+    table = pd.read_parquet(tmp_path / "results.parquet")
+    assert list(table["kappa_a"]) == [500.0, 1e7] and set(table["version_drake_aic"]) == {result["version_drake_aic"][0]}
+    csv = pd.read_csv(tmp_path / "results.csv")
+    assert list(csv["run_id"]) == list(table["run_id"])
+    # A second call runs nothing (no cluster is started); the record files stay as they were.
+    record = tmp_path / "runs" / f"{table['run_id'][0]}.json"
+    stamp = record.stat().st_mtime_ns
+    again = run_sweep(points, str(tmp_path), progress=False)
+    assert record.stat().st_mtime_ns == stamp
+    pd.testing.assert_frame_equal(again, result)
+    # A lost record is run again, and only that one.
+    record.unlink()
+    other = tmp_path / "runs" / f"{table['run_id'][1]}.json"
+    stamp = other.stat().st_mtime_ns
+    run_sweep(points, str(tmp_path), workers=1, progress=False)
+    assert record.exists() and other.stat().st_mtime_ns == stamp
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@contextlib.contextmanager
+def _cluster(tmp_path):
+    """`dask scheduler` and one `dask worker` as subprocesses, stopped by pid afterwards."""
+    port = _free_port()
+    address = f"tcp://127.0.0.1:{port}"
+    env = dict(os.environ, DASK_DISTRIBUTED__WORKER__DAEMON="False")
+    log = open(tmp_path / "cluster.log", "w")
+    procs = []
+    try:
+        procs.append(subprocess.Popen([str(DASK), "scheduler", "--host", "127.0.0.1", "--port", str(port),
+                                       "--no-dashboard"], stdout=log, stderr=log, env=env))
+        procs.append(subprocess.Popen([str(DASK), "worker", address, "--nworkers", "1", "--nthreads", "1",
+                                       "--no-dashboard"], stdout=log, stderr=log, env=env))
+        from distributed import Client
+
+        with Client(address, timeout=30) as client:
+            client.wait_for_workers(1, timeout=60)
+        yield address
+    finally:
+        for p in reversed(procs):
+            p.terminate()
+        for p in reversed(procs):
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+        log.close()
+
+
+def test_cli_sweep_on_a_running_dask_cluster(tmp_path):
+    out = tmp_path / "sweep"
+    with _cluster(tmp_path) as address:
+        code = main(["sweep", "msd", "--set", "duration=0.5", "--grid", "tau_inv=1,.inf", "--grid",
+                     "controller=aic,pid", "--seeds", "1", "--scheduler", address, "--out", str(out),
+                     "--keep", "trajectory"])
+    assert code == 0
+    table = pd.read_parquet(out / "results.parquet")
+    assert list(table["tau_inv"]) == [1.0, 1.0, float("inf"), float("inf")]
+    assert list(table["controller"]) == ["aic", "pid", "aic", "pid"]
+    assert set(table["status"]) == {"complete"} and set(table["seed"]) == {0}
+    base = load_scenario("msd", duration=0.5)
+    first = base.replace(tau_inv=[1.0])
+    _metrics_match(table.iloc[0], first)
+    data = np.load(out / "runs" / f"{table['run_id'][0]}.npz")
+    np.testing.assert_array_equal(data["q"], simulate(first).data["q"])
+    record = json.loads((out / "runs" / f"{table['run_id'][0]}.json").read_text())
+    assert record["scenario"] == first.resolved() and record["varied"] == {"tau_inv": [1.0], "controller": "aic", "seed": 0}
