@@ -65,7 +65,6 @@ JOINTS = (1, 7, 21, 63)
 PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_precision": "learner",
             "tau_inverse": "learner", "actuation": "controller"}
 SWEEP_KEEP = ("t", "q", "target")  # the arrays each sweep run brings back
-PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
 # Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}; the
 # logged run's ratio (logged_over_d_ratio) is taken against (d) of the same length.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
@@ -137,18 +136,13 @@ def machine() -> dict:
 
 # ---------------------------------------------------------------------------- scenarios
 def pid_overrides() -> tuple:
-    """Overrides of the tuned full PID (``tuning.pid3`` of the last reproduce), and their source."""
-    from drake_aic.experiments.panda import RESULTS_JSON
+    """The tuned full PID scenario (the shipped plan's ``tuned_scales.pid3``), and its source."""
+    from drake_aic.experiments.panda import tuned_scenario
 
-    path = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "results", RESULTS_JSON)
-    try:
-        with open(path) as f:
-            return json.load(f)["tuning"]["pid3"]["key"].split("|"), f"docs/results/{RESULTS_JSON}: tuning.pid3"
-    except (OSError, KeyError, ValueError):
-        return PID_FALLBACK, "fallback kp = 10, ki = 3, kd = 5 (no tuned gains found)"
+    return tuned_scenario("pid3"), "drake_aic/experiments/plans/panda.yaml: tuned_scales.pid3"
 
 
-def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
+def panda_variants(duration: float, pid, logged_duration: float) -> dict:
     """Item 1: {name: (what, scenario, loggers)}; the logged run is ``logged_duration`` long
     (the shortest growth run, so logging's cost costs the benchmark little time)."""
     from drake_aic.experiments.panda import demo_scenario
@@ -158,7 +152,7 @@ def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
         "a_none": ("plant + gravity compensation, zero controller torque",
                    load_scenario("panda", ["controller=none"]).replace(duration=duration), False),
         "b_drake_pid": ("plant + gravity compensation + Drake's C++ PidController",
-                        load_scenario("panda", pid).replace(duration=duration), False),
+                        pid.replace(duration=duration), False),
         "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
         "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
         "d_aic_learning_logged": (f"(d) with every port logged at every step ({logged_duration:g} s simulated)",
@@ -168,11 +162,11 @@ def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
 
 def table_i_scenarios(duration: float, runs: int) -> list:
     """Table I's runs (each Σ_μ⁻¹ without, then with updates), the first ``runs`` of them."""
-    from drake_aic.experiments.panda import SIGMA_MU_INV, demo_scenario
+    from drake_aic.experiments.panda import PAPER_TABLE_I, demo_scenario
 
     learning = demo_scenario()
-    pairs = [(load_scenario("panda", [f"sigma_mu_inv={s!r}"]), learning.replace(sigma_mu_inv=[s]))
-             for s in SIGMA_MU_INV]
+    pairs = [(load_scenario("panda", sigma_mu_inv=[s]), learning.replace(sigma_mu_inv=[s]))
+             for s in PAPER_TABLE_I]
     return [s.replace(duration=duration) for pair in pairs for s in pair][:runs]
 
 
@@ -511,7 +505,7 @@ def measure_memory(settings: Settings) -> dict:
 # ---------------------------------------------------------------------------- sweep
 def measure_sweep(settings: Settings) -> dict:
     """Item 5: Table I through simulate_many on 1 worker and on every core."""
-    from drake_aic.simulate import simulate_many
+    from drake_aic.sweep import simulate_many
 
     scenarios = table_i_scenarios(settings.sweep_duration_s, settings.sweep_runs)
     cores = os.cpu_count() or 1

@@ -8,6 +8,7 @@ import sys
 from drake_aic.config import PLANTS, load_scenario
 
 REPO_DIAGRAMS = "diagrams"
+QUICK_DEMO_SECONDS = 3.0  # demo --quick: the first seconds of the pick-and-place
 
 
 def _scenario(args):
@@ -47,20 +48,23 @@ def cmd_reproduce(args):
         from drake_aic.experiments.msd import reproduce
     else:
         from drake_aic.experiments.panda import reproduce
-    reproduce(args.out, markdown)
+    reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
     print(f"wrote figures into {args.out} and {markdown}")
 
 
 def cmd_demo(args):
     """The README's main demo: the Panda pick-and-place with updates (the paper's method)."""
     from drake_aic.diagram import build_diagram
-    from drake_aic.experiments.panda import demo_scenario, plot_pick_and_place
+    from drake_aic.experiments.figures import plot_pick_and_place
+    from drake_aic.experiments.panda import demo_scenario
     from drake_aic.export import export_diagram
     from drake_aic.metrics import mae
     from drake_aic.simulate import simulate
 
     scenario = demo_scenario()
-    print("Simulating 30 s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
+    if args.quick:
+        scenario = scenario.replace(duration=QUICK_DEMO_SECONDS)
+    print(f"Simulating {scenario.duration:g} s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
     run = simulate(scenario)
     run.save(args.out)
     q, target = run.data["q"], run.data["target"]
@@ -142,10 +146,15 @@ def build_parser():
     p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd) or tables (panda)")
     p.add_argument("plant", choices=list(PLANTS))
     p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md)")
+    p.add_argument("--quick", action="store_true", help="short runs and small grids to check the pipeline (not the results)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
     p.add_argument("--out", default="out/demo")
+    p.add_argument("--quick", action="store_true", help=f"only the first {QUICK_DEMO_SECONDS:g} s (a check, not the demo)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("sweep", help="run a grid of scenarios on Dask; write DIR/results.parquet and results.csv")

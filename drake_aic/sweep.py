@@ -251,6 +251,30 @@ class _Progress:
             self.bar.close()
 
 
+def simulate_many(scenarios, max_workers: int | None = None, *, keep=None, runner: Runner | None = None) -> list:
+    """simulate() over many scenarios on the sweep runner (an embedded cluster of
+    ``max_workers`` processes, default one per core, or ``runner``); the Runs in the order
+    given. ``keep`` names the arrays each Run brings back (default: all); summaries are
+    always complete. A run that fails raises RuntimeError naming it (use :func:`run_sweep`
+    to keep going past failures)."""
+    from drake_aic.simulate import Run
+
+    scenarios = list(scenarios)
+    if not scenarios:
+        return []
+    own = runner is None
+    runner = runner or Runner(workers=min(max_workers or os.cpu_count() or 1, len(scenarios)))
+    try:
+        rows = runner.map(scenarios, keep=("*",) if keep is None else tuple(keep))
+    finally:
+        if own:
+            runner.close()
+    for scenario, row in zip(scenarios, rows):
+        if row["status"] == "error":
+            raise RuntimeError(f"run {row['id']} ({scenario.plant}) failed: {row['message']}")
+    return [Run(scenario=s, data=row["data"], summary=row["summary"]) for s, row in zip(scenarios, rows)]
+
+
 # ---------------------------------------------------------------------------- sweeps on disk
 def _write_atomic(path: str, write) -> None:
     tmp = f"{path}.tmp{os.getpid()}"

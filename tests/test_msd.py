@@ -15,7 +15,8 @@ import pytest
 
 from drake_aic.config import load_scenario
 from drake_aic.diagram import build_diagram
-from drake_aic.simulate import simulate, simulate_many
+from drake_aic.simulate import simulate
+from drake_aic.sweep import simulate_many
 
 
 @pytest.fixture(scope="module")

@@ -9,30 +9,21 @@ beside that folder. Every number in the report comes from these runs.
 import argparse
 import os
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from drake_aic.config import load_scenario
+from drake_aic.experiments.figures import plot_control, plot_estimation, plot_learning, plot_pid_limit
+from drake_aic.experiments.plans import load_plan
+from drake_aic.sweep import Runner, simulate_many
 
-from drake_aic.config import load_scenario  # noqa: E402
-from drake_aic.simulate import simulate_many  # noqa: E402
-
-ESTIMATION_TAU_INV = (0.1, 1.0, 8.0)  # paper Fig. 2
-CONTROL_TAU_INV = (0.5, 1.0, 2.0, 3.0, 5.0)  # paper Fig. 3 ("several values")
-SIGMA_MU_INV = (0.1, 0.5, 1.0)  # Σ_μ⁻¹ raised until it oscillates (Σ_μ'⁻¹ = 0.5 fixed), Fig. 4–5
-SWEEP_CASES = (0.5, 1.0)  # the oscillating Σ_μ⁻¹ cases the learning rates are chosen on
-SWEEP_RATES = (0.1, 1.0, 5.0, 20.0)  # candidate κ_σ and κ_τ (1/s)
-# The τ⁻¹ → ∞ limit against Drake's PidController. The default gains make the PI loop
-# unstable on this plant (see docs/msd.md), so this experiment lowers Σ_o⁻¹ (ki = 10) and
-# κ_μ (so the explicit belief update stays stable: h κ_μ β² (Σ_μ⁻¹ + Σ_μ'⁻¹) < 1 at β = 100),
-# and turns off noise and clipping to compare like with like.
-PID_LIMIT_TAU_INV = (3.0, 10.0, 30.0, 100.0)
-PID_LIMIT_SETTINGS = dict(sigma_o_inv=0.02, kappa_mu=0.1, noise_std=0.0, action_limit=float("inf"))
-
-
-def _scenario(**changes):
-    return load_scenario("msd", **changes)
+PLAN = load_plan("msd")
+ESTIMATION_TAU_INV = tuple(PLAN["estimation_tau_inv"])
+CONTROL_TAU_INV = tuple(PLAN["control_tau_inv"])
+SIGMA_MU_INV = tuple(PLAN["sigma_mu_inv"])
+SWEEP_CASES = tuple(PLAN["sweep_cases"])
+SWEEP_RATES = tuple(PLAN["sweep_rates"])
+PID_LIMIT_TAU_INV = tuple(PLAN["pid_limit_tau_inv"])
+PID_LIMIT_SETTINGS = dict(PLAN["pid_limit_settings"])
 
 
 def _fmt(x, digits=3):
@@ -50,92 +41,26 @@ def _row(label, summary):
 _HEADER = "| case | MAE (m) | overshoot (fraction of step) | settling time, 2 % (s) | final error (m) | clipped steps |\n|---|---|---|---|---|---|"
 
 
-def _axes_labels(ax, ylabel="position (m)"):
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-
-
-def _save(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def _target(ax, run):
-    ax.plot(run.data["t"], run.data["target"][0], "k--", lw=1.2, label="target $\\mu_d$")
-
-
-def plot_estimation(runs, path):
-    fig, ax = plt.subplots(figsize=(7, 4))
-    # The paper's colours: τ⁻¹ = 0.1 red, 8 green, the true position blue dashed.
-    for tau, run, color in zip(ESTIMATION_TAU_INV, runs, ("tab:red", "tab:orange", "tab:green")):
-        ax.plot(run.data["t"], run.data["belief"][0], color=color, label=f"belief $\\mu$, $\\tau^{{-1}}$ = {tau:g}")
-    ax.plot(runs[0].data["t"], runs[0].data["q"][0], "--", color="tab:blue", lw=1.5, label="true position $x$")
-    _target(ax, runs[0])
-    ax.set_title("Estimation only (no action): higher $\\tau^{-1}$, more bias toward the target")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_control(runs, path):
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for tau, run in zip(CONTROL_TAU_INV, runs):
-        ax.plot(run.data["t"], run.data["q"][0], label=f"$x$, $\\tau^{{-1}}$ = {tau:g}")
-    _target(ax, runs[0])
-    ax.set_title("Control: higher $\\tau^{-1}$, more aggressive control and overshoot")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_pid_limit(runs, path):
-    """x(t) for growing τ⁻¹, the PID mode, and Drake's PidController with the equivalent gains."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for tau, run in zip(PID_LIMIT_TAU_INV, runs):
-        ax.plot(run.data["t"], run.data["q"][0], label=f"AIC, $\\tau^{{-1}}$ = {tau:g}")
-    ax.plot(runs[-2].data["t"], runs[-2].data["q"][0], color="k", lw=2.5, alpha=0.4, label="AIC, $\\tau^{-1}$ = ∞ (PID mode)")
-    ax.plot(runs[-1].data["t"], runs[-1].data["q"][0], "m:", lw=1.5, label="Drake PidController (kp = κ_a Σ_o'⁻¹, ki = κ_a Σ_o⁻¹)")
-    _target(ax, runs[0])
-    ax.set_title("The τ⁻¹ → ∞ limit is Drake's PI controller")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_learning(fixed, learned, what, kappa, path):
-    """Three panels: x without learning, x with learning, the learned hyperparameters."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for s_mu, run in zip(SIGMA_MU_INV, fixed):
-        axes[0].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-    for s_mu, run in zip(SIGMA_MU_INV, learned):
-        axes[1].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-    for ax in axes[:2]:
-        _target(ax, fixed[0])
-        _axes_labels(ax)
-    axes[0].set_title("no learning")
-    if what == "sensory_precision":
-        axes[1].set_title(f"learning $\\Sigma_o^{{-1}}, \\Sigma_{{o'}}^{{-1}}$ ($\\kappa_\\sigma$ = {kappa:g}/s)")
-        for s_mu, run in zip(SIGMA_MU_INV, learned):
-            line = axes[2].plot(run.data["t"], run.data["sensory_precision"][0], label=f"$\\Sigma_o^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-            axes[2].plot(run.data["t"], run.data["sensory_precision"][1], ":", color=line[0].get_color(), label=f"$\\Sigma_{{o'}}^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-        _axes_labels(axes[2], "learned precision")
-    else:
-        axes[1].set_title(f"learning $\\tau^{{-1}}$ ($\\kappa_\\tau$ = {kappa:g}/s)")
-        for s_mu, run in zip(SIGMA_MU_INV, learned):
-            axes[2].plot(run.data["t"], run.data["tau_inverse"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-        _axes_labels(axes[2], "learned $\\tau^{-1}$")
-    axes[2].set_title("learned hyperparameters")
-    _save(fig, path)
-
-
 def _choose_rate(sweep_runs):
     """The candidate rate with the lowest mean MAE over SWEEP_CASES (ties: the smaller rate)."""
     means = [np.mean([r.summary["mae"] for r in runs]) for runs in sweep_runs]
     return SWEEP_RATES[int(np.argmin(means))], means
 
 
-def reproduce(out_dir: str, markdown_path: str) -> None:
+def reproduce(out_dir: str, markdown_path: str, *, workers=None, scheduler=None, quick: bool = False) -> None:
+    """Runs every experiment of the plan on the sweep runner, writes the PNGs into
+    ``out_dir`` and the report ``markdown_path``; ``quick`` runs the plan's short runs."""
     os.makedirs(out_dir, exist_ok=True)
+    with Runner(scheduler, workers) as runner:
+        _reproduce(out_dir, markdown_path, runner, quick)
+
+
+def _reproduce(out_dir, markdown_path, runner, quick):
+    common = PLAN["quick"] if quick else {}
+
+    def _scenario(**changes):
+        return load_scenario("msd", **{**common, **changes})
+
     plan = {}
     plan["estimation"] = [_scenario(tau_inv=t, close_loop=False) for t in ESTIMATION_TAU_INV]
     plan["control"] = [_scenario(tau_inv=t) for t in CONTROL_TAU_INV]
@@ -150,7 +75,7 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         ]
     keys = list(plan)
     flat = [s for k in keys for s in plan[k]]
-    runs_flat = simulate_many(flat)
+    runs_flat = simulate_many(flat, runner=runner)
     runs, i = {}, 0
     for k in keys:
         runs[k] = runs_flat[i : i + len(plan[k])]
@@ -167,7 +92,7 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         what: [_scenario(sigma_mu_inv=s, learn=[what], **{rate: chosen[what]}) for s in SIGMA_MU_INV]
         for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau"))
     }
-    learned_flat = simulate_many(learned_plan["sensory_precision"] + learned_plan["tau"])
+    learned_flat = simulate_many(learned_plan["sensory_precision"] + learned_plan["tau"], runner=runner)
     learned = {"sensory_precision": learned_flat[: len(SIGMA_MU_INV)], "tau": learned_flat[len(SIGMA_MU_INV) :]}
 
     figures = {
@@ -177,27 +102,30 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         "tau": "msd_learning_tau.png",
         "pid_limit": "msd_pid_limit.png",
     }
-    plot_pid_limit(runs["pid_limit"], os.path.join(out_dir, figures["pid_limit"]))
-    plot_estimation(runs["estimation"], os.path.join(out_dir, figures["estimation"]))
-    plot_control(runs["control"], os.path.join(out_dir, figures["control"]))
+    plot_pid_limit(PID_LIMIT_TAU_INV, runs["pid_limit"], os.path.join(out_dir, figures["pid_limit"]))
+    plot_estimation(ESTIMATION_TAU_INV, runs["estimation"], os.path.join(out_dir, figures["estimation"]))
+    plot_control(CONTROL_TAU_INV, runs["control"], os.path.join(out_dir, figures["control"]))
     for what in ("sensory_precision", "tau"):
-        plot_learning(runs["fixed"], learned[what], what, chosen[what], os.path.join(out_dir, figures[what]))
+        plot_learning(SIGMA_MU_INV, runs["fixed"], learned[what], what, chosen[what],
+                      os.path.join(out_dir, figures[what]))
 
     rel = os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path)) or ".")
-    _write_markdown(markdown_path, rel, figures, runs, learned, chosen, sweeps)
+    _write_markdown(markdown_path, rel, figures, runs, learned, chosen, sweeps, quick)
 
 
 def _bias(run):
     return float(np.mean(np.abs(run.data["belief"][0] - run.data["q"][0])))
 
 
-def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps):
+def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps, quick=False):
     base = runs["control"][0].scenario
     lines = [
         "# Mass-spring-damper: the paper's running example",
         "",
         "Written by `drake-aic reproduce msd --out docs/figures` from its own runs; do not edit by hand.",
         "",
+        *(["> **QUICK MODE** (`--quick`): shortened runs to check the pipeline. These are not the results.", ""]
+          if quick else []),
         f"Plant ẍ = a − {base.msd.stiffness:g}·x − {base.msd.damping:g}·ẋ (m = {base.msd.mass:g} kg), "
         f"x(0) = {base.initial_position[0]:g} m, ẋ(0) = {base.initial_velocity[0]:g} m/s, "
         f"belief μ(0) = {base.initial_mu[0]:g}, μ'(0) = {base.initial_mu_prime[0]:g}, target {base.target[0]:g} m, "
@@ -355,8 +283,10 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="docs/figures")
     parser.add_argument("--markdown", default=None)
+    parser.add_argument("--quick", action="store_true", help="short runs to check the pipeline (not the results)")
     args = parser.parse_args(argv)
-    reproduce(args.out, args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md"))
+    reproduce(args.out, args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md"),
+              quick=args.quick)
 
 
 if __name__ == "__main__":

@@ -1,0 +1,123 @@
+"""`reproduce --quick` and `demo --quick` run end to end, their reports carry the numbers of
+their own runs, and a wheel installed into a fresh venv gives the same numbers."""
+
+import json
+import pathlib
+import shutil
+import subprocess
+import sys
+import sysconfig
+
+import numpy as np
+import pytest
+
+from drake_aic.cli import QUICK_DEMO_SECONDS, main
+from drake_aic.config import load_scenario
+from drake_aic.experiments import panda
+from drake_aic.experiments.plans import load_plan
+from drake_aic.simulate import simulate
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
+
+
+@pytest.fixture(scope="module")
+def demo_quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("demo")
+    assert main(["demo", "--quick", "--out", str(out)]) == 0
+    return out
+
+
+def test_demo_runs_the_plans_learning_rates(demo_quick):
+    chosen = load_plan("panda")["chosen"]
+    scenario = panda.demo_scenario()
+    assert (scenario.kappa_sigma, scenario.kappa_tau) == ([chosen["kappa_sigma"]], [chosen["kappa_tau"]])
+    assert scenario.learn == ["tau", "sensory_precision"]
+    summary = json.loads((demo_quick / "summary.json").read_text())
+    assert summary["config"] == scenario.replace(duration=QUICK_DEMO_SECONDS).resolved()
+    assert summary["mae"] == simulate(scenario.replace(duration=QUICK_DEMO_SECONDS)).summary["mae"]
+    assert (demo_quick / "pick_and_place.png").stat().st_size > 0
+
+
+def test_tuned_pid_of_the_plan_follows_its_rule():
+    pid = panda.tuned_scenario("pid3")
+    m = panda._mass_diagonal(load_scenario("panda"))
+    w = load_plan("panda")["tuned_scales"]["pid3"]
+    np.testing.assert_array_equal(pid.kp, 3 * m * w**2)
+    np.testing.assert_array_equal(pid.ki, m * w**3)
+    with pytest.raises(ValueError, match="tuned controller"):
+        panda.tuned_scenario("lqr")
+
+
+def test_reproduce_msd_quick_reports_its_own_runs(tmp_path):
+    assert main(["reproduce", "msd", "--quick", "--workers", "2", "--out", str(tmp_path / "figures")]) == 0
+    report = (tmp_path / "msd.md").read_text()
+    assert "QUICK MODE" in report
+    for name in ("msd_estimation_tau.png", "msd_control_tau.png", "msd_pid_limit.png"):
+        assert (tmp_path / "figures" / name).stat().st_size > 0
+    # The estimation table's first row is the bias of that quick run, recomputed here.
+    plan = load_plan("msd")
+    tau = plan["estimation_tau_inv"][0]
+    run = simulate(load_scenario("msd", **plan["quick"], tau_inv=tau, close_loop=False))
+    bias = np.mean(np.abs(run.data["belief"][0] - run.data["q"][0]))
+    assert f"| {tau:g} | {bias:.3f} |" in report
+
+
+@pytest.fixture(scope="module")
+def panda_quick(tmp_path_factory):
+    out = tmp_path_factory.mktemp("panda")
+    assert main(["reproduce", "panda", "--quick", "--workers", "2", "--out", str(out / "results")]) == 0
+    return out
+
+
+def test_reproduce_panda_quick_reports_its_own_runs(panda_quick):
+    report = (panda_quick / "results.md").read_text()
+    assert "QUICK MODE" in report
+    data = json.loads((panda_quick / "results" / panda.RESULTS_JSON).read_text())
+    plan = load_plan("panda")
+    chosen = data["chosen_learning_rates"]
+    assert chosen["kappa_sigma"] in plan["quick"]["kappa_sigma_grid"]
+    assert chosen["kappa_tau"] in plan["quick"]["kappa_tau_grid"]
+    # The tuning target is the no-update AIC's MAE at the paper's tuning, on the quick run.
+    reference = simulate(load_scenario("panda", duration=plan["quick"]["duration"])).summary["mae"]
+    assert data["target_mae"] == reference
+    assert f"MAE {reference:.4f} rad" in report
+    assert {t["name"] for t in data["tuning"].values()} == {"baseline", "pid", "pd", "pid3"}
+    for name in ("fig7_step_sigma_mu_0.3.png", "pick_and_place.png", "tables_I_II_error.png"):
+        assert (panda_quick / "results" / name).stat().st_size > 0
+
+
+def _fresh_venv_with_the_wheel(tmp_path):
+    """Builds the wheel from a copy of the sources, installs it (no dependencies) into a
+    fresh venv whose dependencies come from this venv's site-packages (a .pth line, so no
+    download and no editable finder of this checkout)."""
+    src = tmp_path / "src"
+    src.mkdir()
+    for name in ("pyproject.toml", "README.md"):
+        shutil.copy(REPO / name, src / name)
+    shutil.copytree(REPO / "drake_aic", src / "drake_aic", ignore=shutil.ignore_patterns("__pycache__"))
+    wheels = tmp_path / "wheels"
+    subprocess.run([sys.executable, "-m", "pip", "wheel", "--no-deps", "--no-build-isolation", "-q",
+                    "-w", str(wheels), str(src)], check=True)
+    (wheel,) = wheels.glob("drake_aic-*.whl")
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True)
+    python = venv / "bin" / "python"
+    site = subprocess.run([python, "-c", "import sysconfig; print(sysconfig.get_paths()['purelib'])"],
+                          check=True, capture_output=True, text=True).stdout.strip()
+    (pathlib.Path(site) / "deps.pth").write_text(sysconfig.get_paths()["purelib"] + "\n")
+    subprocess.run([sys.executable, "-m", "pip", "--python", str(python), "install", "--no-deps", "-q", str(wheel)],
+                   check=True)
+    return venv
+
+
+def test_wheel_in_a_fresh_venv_gives_the_editable_numbers(tmp_path, demo_quick):
+    venv = _fresh_venv_with_the_wheel(tmp_path)
+    where = subprocess.run([venv / "bin" / "python", "-c", "import drake_aic; print(drake_aic.__file__)"],
+                           cwd=tmp_path, check=True, capture_output=True, text=True).stdout
+    assert str(venv) in where  # the wheel's copy, not this checkout
+    out = tmp_path / "demo"
+    subprocess.run([venv / "bin" / "drake-aic", "demo", "--quick", "--out", str(out)], cwd=tmp_path, check=True,
+                   capture_output=True)
+    wheel_summary = json.loads((out / "summary.json").read_text())
+    editable_summary = json.loads((demo_quick / "summary.json").read_text())
+    assert wheel_summary == editable_summary
