@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from drake_aic.cli import QUICK_DEMO_SECONDS, main
-from drake_aic.config import load_scenario
+from drake_aic.config import json_safe, load_scenario
 from drake_aic.experiments import panda
 from drake_aic.experiments.plans import load_plan
 from drake_aic.simulate import simulate
@@ -121,3 +121,12 @@ def test_wheel_in_a_fresh_venv_gives_the_editable_numbers(tmp_path, demo_quick):
     wheel_summary = json.loads((out / "summary.json").read_text())
     editable_summary = json.loads((demo_quick / "summary.json").read_text())
     assert wheel_summary == editable_summary
+    # reproduce's inputs: the shipped plans and scenarios read from the wheel equal this checkout's.
+    show = ("import json; from drake_aic.experiments.plans import load_plan; from drake_aic.config import load_scenario; "
+            "from drake_aic.config import json_safe; "
+            "print(json.dumps(json_safe([load_plan(p) for p in ('msd', 'panda')] + "
+            "[load_scenario(s).resolved() for s in ('msd', 'panda')]), sort_keys=True))")
+    shipped = subprocess.run([venv / "bin" / "python", "-c", show], cwd=tmp_path, check=True, capture_output=True,
+                             text=True).stdout
+    here = [load_plan(p) for p in ("msd", "panda")] + [load_scenario(s).resolved() for s in ("msd", "panda")]
+    assert json.loads(shipped) == json.loads(json.dumps(json_safe(here), sort_keys=True))

@@ -13,4 +13,4 @@ sweep_rates: [0.1, 1.0, 5.0, 20.0]            # candidate κ_σ and κ_τ (1/s)
 pid_limit_tau_inv: [3.0, 10.0, 30.0, 100.0]
 pid_limit_settings: {sigma_o_inv: 0.02, kappa_mu: 0.1, noise_std: 0.0, action_limit: .inf}
 # --quick: the same plan on short runs (checks the pipeline; not the results).
-quick: {duration: 2.0}
+quick: {duration: 0.5}

@@ -58,8 +58,8 @@ fig7: {sigma_mu_inv: 0.3, goal: release, duration: 8.0}
 
 # --quick: shortened runs that check the pipeline (not the results).
 quick:
-  duration: 1.0
-  fig7_duration: 1.0
+  duration: 0.5
+  fig7_duration: 0.5
   kappa_sigma_grid: [1.0, 10.0]
   kappa_tau_grid: [0.01]
   max_search_steps: 1
