@@ -3,7 +3,7 @@
 The prose lives in ``drake_aic/experiments/templates/*.md``; the experiment modules
 compute the numbers and the facts a sentence depends on (booleans, counts, lists) and
 pass them in. Formatting filters: ``g`` (``{:g}``), ``fmt(spec)`` (``format(x, spec)``,
-∞ for infinity, — for a missing value), ``gset`` (``{0.5, 1}``), ``gjoin`` (``0.5, 1``).
+∞ for infinity, — for a missing value), ``gset`` (``{0.5, 1}``), ``gjoin`` (``0.5, 1``), ``time`` (a settling time).
 A placeholder the code does not fill is an error, not a blank.
 """
 
@@ -31,6 +31,12 @@ def _gjoin(values, sep=", "):
     return sep.join(format(v, "g") for v in values)
 
 
+def _time(x):
+    from drake_aic.metrics import SETTLING_BAND
+
+    return f"never within {SETTLING_BAND:.0%}" if _inf(x) else f"{x:.2f} s"
+
+
 def _load(name):
     path = resources.files(__package__) / "templates" / name
     if not path.is_file():
@@ -46,7 +52,7 @@ _ENV = jinja2.Environment(
     keep_trailing_newline=True,
     autoescape=False,
 )
-_ENV.filters.update(g=_g, fmt=_fmt, gjoin=_gjoin, gset=lambda v: "{" + _gjoin(v) + "}")
+_ENV.filters.update(g=_g, fmt=_fmt, gjoin=_gjoin, gset=lambda v: "{" + _gjoin(v) + "}", time=_time)
 
 
 def render(name: str, **context) -> str:
