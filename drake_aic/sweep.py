@@ -146,7 +146,7 @@ def run_one(scenario: Scenario, keep: Sequence[str] | None = None, measure: Call
     """Worker side: simulates ``scenario`` and returns ``{id, status, message, wall_time,
     metrics, data}``; ``data`` holds the arrays named in ``keep`` (``("*",)``: all,
     ``None``: none) and ``metrics`` the summary's scalars plus ``measure(run)`` if given."""
-    from drake_aic.simulate import simulate
+    from drake_aic.simulate import simulate  # imported before the clock starts: wall_time is the run
 
     start = time.perf_counter()
     row = {"id": run_id(scenario), "status": "error", "message": "", "metrics": {}, "data": None, "summary": None}

@@ -39,6 +39,24 @@ def test_grid_is_typed_product_zip_and_seeds():
         apply(base, {"kappa_x": 1})
 
 
+def test_grid_values_are_read_once_as_yaml_at_the_command_line():
+    from drake_aic.cli import _grid_axis
+
+    assert _grid_axis("tau_inv=1,2.5,.inf") == ("tau_inv", [1.0, 2.5, float("inf")])
+    assert _grid_axis("target=[0.5],[1.0, 2.0]") == ("target", [[0.5], [1.0, 2.0]])
+    assert _grid_axis("controller=aic,pid") == ("controller", ["aic", "pid"])
+    with pytest.raises(ValueError, match="--grid"):
+        _grid_axis("tau_inv")
+
+
+def test_cli_sweep_errors_name_the_field(tmp_path, capsys):
+    assert main(["sweep", "msd", "--grid", "kappa_x=1,2", "--out", str(tmp_path)]) == 2
+    assert "kappa_x" in capsys.readouterr().err
+    assert main(["sweep", "msd", "--grid", "tau_inv=1,2", "--grid", "kappa_a=1", "--zip", "--out", str(tmp_path)]) == 2
+    assert "--zip" in capsys.readouterr().err
+    assert not (tmp_path / "results.csv").exists()  # nothing ran
+
+
 def test_run_id_is_the_content_of_the_resolved_scenario():
     base = load_scenario("msd", duration=0.1)
     assert run_id(base) == run_id(base.replace(tau_inv=[1.0]))  # the shipped value: the same run
