@@ -306,7 +306,14 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, s
     ``quick``) to check the pipeline; its report says so and is not the result."""
     from drake_aic.experiments.panda_report import write_outputs
 
-    write_outputs(run_all(workers=workers, scheduler=scheduler, quick=quick), out_dir, markdown_path)
+    raw = run_all(workers=workers, scheduler=scheduler, quick=quick)
+    write_outputs(raw, out_dir, markdown_path)
+    state = raw["state"]
+    tuned = {name: found["scale"] for name, found in state["tuning"].items()}
+    planned = (PLAN["chosen"]["kappa_sigma"], PLAN["chosen"]["kappa_tau"])
+    if not quick and (planned != tuple(state["chosen"]) or PLAN["tuned_scales"] != tuned):
+        print(f"note: drake_aic/experiments/plans/panda.yaml is out of date (demo and bench use it): set chosen to "
+              f"{dict(zip(PLAN['chosen'], state['chosen']))} and tuned_scales to {tuned}", file=sys.stderr)
 
 
 def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: bool = False) -> dict:

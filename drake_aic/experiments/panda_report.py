@@ -20,6 +20,7 @@ from drake_aic.experiments.panda import (
     FIG7_SIGMA_MU_INV,
     MATCH_TOLERANCE,
     MAX_SEARCH_STEPS,
+    PLAN,
     PAPER_TABLE_I,
     PAPER_TABLE_II,
     PAPER_TABLE_III,
@@ -340,8 +341,14 @@ def _report(ctx) -> str:
     main_facts = dict(o_end=ends[0], op_end=ends[1], grown=grown, t_end=t_end,
                       follows_sqrt=all(abs(e / g - 1) < 0.05 for e, g in zip(ends, grown)))
 
+    # -- does the shipped plan hold what this run chose (demo and the benchmark use the plan's)?
+    tuned = {t["name"]: t["found"]["scale"] for t in tunings}
+    plan_outdated = not ctx["quick"] and (
+        (PLAN["chosen"]["kappa_sigma"], PLAN["chosen"]["kappa_tau"]) != tuple(chosen) or PLAN["tuned_scales"] != tuned
+    )
+
     return render(
-        "panda.md", quick=ctx["quick"], runs=ctx["runs"], wall=ctx["wall"], cpu=ctx["cpu"], workers=ctx["workers"],
+        "panda.md", quick=ctx["quick"], plan_outdated=plan_outdated, tuned=tuned, runs=ctx["runs"], wall=ctx["wall"], cpu=ctx["cpu"], workers=ctx["workers"],
         drake=_drake_version(), python=platform.python_version(), b=base,
         pj={name: _pj(base, name) for name in ("action_limit", "sigma_o_inv", "sigma_o_prime_inv", "sigma_mu_inv",
                                                "sigma_mu_prime_inv", "tau_inv", "kappa_mu", "kappa_a",
