@@ -130,3 +130,54 @@ def test_wheel_in_a_fresh_venv_gives_the_editable_numbers(tmp_path, demo_quick):
                              text=True).stdout
     here = [load_plan(p) for p in ("msd", "panda")] + [load_scenario(s).resolved() for s in ("msd", "panda")]
     assert json.loads(shipped) == json.loads(json.dumps(json_safe(here), sort_keys=True))
+
+
+def test_the_panda_plan_replays_to_the_committed_report(monkeypatch, tmp_path):
+    """The full plan's control flow (sweep stages, gain searches), fed the runs recorded in
+    docs/results/panda_results.json instead of simulating, asks only for runs that file
+    holds and renders docs/results.md again (all but the line of run counts and times)."""
+    from drake_aic import sweep
+    from drake_aic.experiments import panda_report
+
+    recorded = json.loads((REPO / "docs" / "results" / panda.RESULTS_JSON).read_text())
+    base = load_scenario("panda")
+    by_id = {}
+    for r in recorded["runs"]:
+        s = load_scenario("panda", r["overrides"]) if "overrides" in r else sweep.apply(base, r["changes"])
+        by_id[sweep.run_id(s)] = r
+
+    class Recorded:
+        address = "docs/results/panda_results.json"
+
+        def __init__(self, *args, **kwargs):
+            self.client = type("Client", (), {"scheduler_info": lambda self: {"workers": {"a": 0, "b": 0}}})()
+
+        def __enter__(self):
+            return self
+
+        def __exit__(self, *exc):
+            pass
+
+        def submit(self, scenario, keep=None, measure=None, priority=0):
+            r = by_id[sweep.run_id(scenario)]  # KeyError: a run the committed report never made
+            metrics = {k: float(v) if v in ("inf", "-inf") else v for k, v in r.items()
+                       if k not in ("key", "overrides", "changes", "wall")}
+            metrics.update(t_trace=[0.0, scenario.duration], err_trace=[1.0, 1.0])
+            row = {"status": "complete", "message": "", "wall_time": r["wall"], "metrics": metrics,
+                   "summary": {k: metrics[k] for k in panda._SUMMARY}, "data": {} if keep else None}
+            return type("Done", (), {"result": lambda self: row})()
+
+    monkeypatch.setattr(sweep, "Runner", Recorded)
+    for name in ("plot_step_response", "plot_pick_and_place", "plot_error_traces"):
+        monkeypatch.setattr(panda_report, name, lambda *args, **kwargs: None)
+    raw = panda.run_all()
+    raw["wall"] = recorded["wall_seconds"]
+    (tmp_path / "results").mkdir()
+    panda_report.write_outputs(raw, str(tmp_path / "results"), str(tmp_path / "results.md"))
+    ours = (tmp_path / "results.md").read_text().splitlines()
+    committed = (REPO / "docs" / "results.md").read_text().splitlines()
+    assert len(ours) == len(committed)
+    differing = [(a, b) for a, b in zip(ours, committed) if a != b]
+    # Only the line of run counts and times may differ (the code before the sweep runner
+    # ran one scenario twice under two spellings; a content hash runs it once).
+    assert all(" simulations, " in b for _, b in differing), differing
