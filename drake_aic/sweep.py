@@ -180,7 +180,7 @@ class Runner:
         if scheduler is None:
             n = workers or os.cpu_count() or 1
             self._cluster = LocalCluster(
-                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, memory_limit=0
+                n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", memory_limit=0
             )
             self.client = Client(self._cluster)
         else:
@@ -367,7 +367,10 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
     finally:
         if own and runner is not None:
             runner.close()
-        result = table([records[i] for i in dict.fromkeys(ids) if i in records], varied)
+        # The varied values of this sweep's points (a record made by another sweep may name others).
+        point_of = dict(zip(ids, points))
+        result = table([dict(records[i], varied=dict(point_of[i].varied)) for i in dict.fromkeys(ids) if i in records],
+                       varied)
         _write_atomic(os.path.join(out_dir, "results.parquet"), lambda p: result.to_parquet(p, index=False))
         _write_atomic(os.path.join(out_dir, "results.csv"), lambda p: result.to_csv(p, index=False))
     return result

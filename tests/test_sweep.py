@@ -92,6 +92,10 @@ def test_embedded_sweep_records_errors_and_resumes(tmp_path):
     stamp = other.stat().st_mtime_ns
     run_sweep(points, str(tmp_path), workers=1, progress=False)
     assert record.exists() and other.stat().st_mtime_ns == stamp
+    # Another sweep that reaches one of these scenarios reuses its run and names its own fields.
+    zipped = grid(base, {"kappa_a": [500], "kappa_mu": [20]}, zip_axes=True)  # kappa_mu 20 is the shipped value
+    reused = run_sweep(zipped, str(tmp_path), progress=False)
+    assert list(reused["run_id"]) == [table["run_id"][0]] and list(reused["kappa_mu"]) == [20.0]
 
 
 def _free_port():
