@@ -1,0 +1,567 @@
+"""Where the AIC is stable: the closed loop linearized by Drake at the goal equilibrium.
+
+For a scenario, :func:`linearize` builds the scenario's whole diagram (plant, gravity
+compensation and torque limiter for the Panda, sensor, target, estimator, controller,
+learner) with the sensor noise off and the learner **frozen at its initial values**
+(``learn: []``: Σ_o⁻¹, Σ_o'⁻¹ and τ⁻¹ are constants of the linearization, their
+scenario values), converts it with ``ToAutoDiffXd()``, and differentiates one step of
+the discrete system the simulator steps,
+
+    x_{k+1} = f(x_k),   A = ∂f/∂x at x*,
+
+at the goal equilibrium x*: q = μ = μ_d, q̇ = μ' = μ'' = 0, the controller's action
+equal to the torque that holds the plant still there (for the Panda: what the gravity
+compensation does not already supply; for the msd: the spring force k μ_d), the torque
+limiter's last torque equal to that total torque, every counter at zero. Every discrete
+group of the AutoDiffXd context is seeded with ``InitializeAutoDiff`` of the stacked
+state, and A is ``ExtractGradient`` of the stacked ``EvalUniquePeriodicDiscreteUpdate``
+(Drake's ``Linearize`` accepts a discrete system with one discrete state group only; this
+loop has six or seven). Everything the blocks compute is differentiated, nothing is
+written twice.
+
+Limits: at x* no clip is active (the action and the torque are strictly inside their
+limits, checked), so the linearization is the loop **inside the limits**: the effort
+clips and the torque limiter's rate limit (|Δτ| ≤ 1000 N·m/s · h) are smooth identities
+there and do not appear in A. A loop the map calls unstable grows until a limit acts;
+what happens then (a limit cycle against the torque limits) is outside this analysis.
+
+States that do not move. Some states are copied unchanged by every step whatever the
+perturbation: the frozen learner's Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹ and the step counters (the
+controller's clip counts, the limiter's limit counts). Their rows of A are exact unit
+rows, so each contributes an eigenvalue λ = 1 that says nothing about stability. The
+rule: a state is *moving* unless its row of A equals the unit row exactly; since the rows
+of the non-moving set S are unit rows, A is block triangular after a permutation,
+eig(A) = eig(A_MM) ∪ {1, …, 1}, and the **spectral radius** reported is ρ(A_MM), the
+largest |λ| over the moving block M. ρ < 1: the equilibrium is asymptotically stable;
+ρ > 1: a perturbation grows.
+
+Modes. Each eigenvalue z of A_MM maps to the continuous rate s = ln(z)/h: decay rate
+−Re s (1/s), frequency |Im s|/2π (Hz), damping ratio ζ = −Re s/|s|. The *slowest* mode
+has the largest |z|; the *least-damped* one the smallest ζ among oscillatory modes. For
+the Panda, the joint that dominates a mode is the one with the largest share of the
+mode's participation factors |l_ik r_ik| (right and left eigenvectors, lᵀr = 1;
+Pérez-Arriaga, Verghese and Schweppe, IEEE Trans. PAS 1982), which do not depend on the
+units of the states; state i belongs to joint i mod n of its block (every block of this
+loop stacks per-joint vectors).
+
+For the pick-and-place task the target moves between goals; each goal is an
+equilibrium, and :func:`linearize_scenario` linearizes at every goal of the schedule and
+reports the worst. :func:`stability_map` does it over a grid of scenario fields.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import itertools
+import math
+import os
+import time
+from dataclasses import dataclass
+
+import numpy as np
+from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.multibody.tree import MultibodyForces
+
+from drake_aic.config import Scenario, validate
+from drake_aic.diagram import AicDiagram, build_diagram
+from drake_aic.targets import PANDA_GOALS, target_schedule
+
+#: What every output says about the learner.
+LEARNER_NOTE = (
+    "learner frozen at its initial values (Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹ of the scenario; learning off while linearizing)"
+)
+#: What every output says about the limits.
+LIMITS_NOTE = (
+    "linearized inside the limits: at the equilibrium no action clip, effort limit or torque-rate limit is active"
+)
+
+
+# ------------------------------------------------------------------ the linearization
+def linearization_scenario(scenario: Scenario, goal=None) -> Scenario:
+    """The scenario the loop is linearized for: the step task to ``goal`` (default: the
+    scenario's target), no sensor noise, the learner frozen, the AIC closed loop, and the
+    initial plant state and belief at the goal."""
+    if scenario.controller != "aic" or not scenario.close_loop:
+        raise ValueError(
+            f"controller: stability needs the AIC closed loop; got controller: {scenario.controller}, "
+            f"close_loop: {scenario.close_loop}; allowed: controller: aic with close_loop: true"
+        )
+    goal = scenario.per_joint("target") if goal is None else np.asarray(goal, float)
+    g = goal.tolist()
+    return scenario.replace(
+        task="step",
+        target=g,
+        noise_std=[0.0],
+        learn=[],
+        initial_position=g,
+        initial_velocity=[0.0],
+        initial_mu=g,
+        initial_mu_prime=[0.0],
+        initial_mu_pp=[0.0],
+        initial_action=[0.0],
+    )
+
+
+def _holding_torque(plant, plant_context) -> np.ndarray:
+    """The actuation u that holds the plant still at its context's state (v = 0):
+    B u = −(the generalized forces of gravity and the force elements)."""
+    forces = MultibodyForces(plant)
+    plant.CalcForceElementsContribution(plant_context, forces)
+    tau = plant.CalcInverseDynamics(plant_context, np.zeros(plant.num_velocities()), forces)
+    u, *_ = np.linalg.lstsq(plant.MakeActuationMatrix(), tau, rcond=None)
+    return u
+
+
+def _has(diagram, name) -> bool:
+    return any(s.get_name() == name for s in diagram.GetSystems())
+
+
+def equilibrium_context(aic: AicDiagram):
+    """A root context of ``aic`` (built from :func:`linearization_scenario`) at the goal
+    equilibrium: plant and belief at the goal, the action that holds the plant there, the
+    torque limiter's last torque equal to the total torque. Raises ValueError when the
+    holding torque lies outside ``action_limit`` (no equilibrium inside the limits)."""
+    s = aic.scenario
+    context = aic.create_context()
+    plant = aic.plant_ports.plant
+    u = _holding_torque(plant, plant.GetMyContextFromRoot(context))
+    controller = aic.system("controller")
+    controller_context = controller.GetMyMutableContextFromRoot(context)
+    a = controller_context.get_discrete_state(0).CopyToVector()  # the action (group 0)
+    if _has(aic.diagram, "torque_limiter"):
+        from drake_aic.plants.torque_limiter import set_initial_torque
+
+        limiter = aic.system("torque_limiter")
+        limiter_context = limiter.GetMyMutableContextFromRoot(context)
+        set_initial_torque(limiter, limiter_context, u)
+        request = limiter.get_torque_request_input_port().Eval(limiter_context)
+        effort = limiter.effort_limits
+        if np.any(np.abs(u) >= effort):
+            raise ValueError(f"target: holding it needs the torque {u.tolist()}, beyond the effort limits {effort.tolist()}")
+    else:
+        request = plant.get_actuation_input_port().Eval(plant.GetMyContextFromRoot(context))
+    a_eq = u - (request - a)  # the torque path adds (request − a) to the controller's action
+    limit = s.per_joint("action_limit")
+    if np.any(np.abs(a_eq) >= limit):
+        raise ValueError(
+            f"action_limit: holding the target needs the action {a_eq.tolist()}, not strictly inside "
+            f"action_limit {limit.tolist()}; allowed: an action_limit above it"
+        )
+    controller_context.SetDiscreteState(0, a_eq)
+    return context
+
+
+def stacked_discrete_state(context) -> np.ndarray:
+    xd = context.get_discrete_state()
+    return np.concatenate([xd.get_vector(i).CopyToVector() for i in range(xd.num_groups())])
+
+
+def set_stacked_discrete_state(context, x) -> None:
+    xd = context.get_mutable_discrete_state()
+    offset = 0
+    for i in range(xd.num_groups()):
+        size = xd.get_vector(i).size()
+        xd.get_mutable_vector(i).SetFromVector(x[offset : offset + size])
+        offset += size
+
+
+def step(diagram, context) -> np.ndarray:
+    """x_{k+1}: the stacked result of one periodic discrete update of every block."""
+    values = diagram.EvalUniquePeriodicDiscreteUpdate(context)
+    return np.concatenate([values.get_vector(i).CopyToVector() for i in range(values.num_groups())])
+
+
+def _state_labels(diagram, context, n):
+    """(label, joint) of every element of the stacked discrete state, in its order."""
+    labels, joints = [], []
+    for system in diagram.GetSystems():
+        sub = system.GetMyContextFromRoot(context)
+        for g in range(sub.num_discrete_state_groups()):
+            size = sub.get_discrete_state(g).size()
+            for k in range(size):
+                labels.append(f"{system.get_name()}[{g}][{k}]")
+                joints.append(k % n if size % n == 0 else -1)
+    return labels, np.array(joints)
+
+
+@dataclass
+class Mode:
+    """One eigenvalue z of the moving block and what it means at the step h."""
+
+    eigenvalue: complex
+    magnitude: float
+    rate: float  # Re ln(z)/h (1/s): < 0 decays, > 0 grows
+    frequency: float  # |Im ln(z)/h| / 2π (Hz)
+    damping_ratio: float  # −Re s/|s| (1 for a real positive z)
+    dominant_joint: int  # 1-based
+    joint_participation: np.ndarray  # share of each joint, sums to 1
+
+
+@dataclass
+class Linearization:
+    """A of one step at the goal equilibrium, and its spectrum over the moving states."""
+
+    scenario: Scenario  # the linearized scenario (step to the goal, noise off, learner frozen)
+    A: np.ndarray
+    x_eq: np.ndarray
+    labels: list
+    joints: np.ndarray
+    moving: np.ndarray  # bool per state: False where the row of A is exactly a unit row
+    eigenvalues: np.ndarray  # of the moving block
+    participation: np.ndarray  # modes × joints
+    seconds: float  # wall time of the linearization
+
+    @property
+    def spectral_radius(self) -> float:
+        return float(np.max(np.abs(self.eigenvalues))) if self.eigenvalues.size else 0.0
+
+    @property
+    def stable(self) -> bool:
+        return self.spectral_radius < 1.0
+
+    def mode(self, k: int) -> Mode:
+        z = complex(self.eigenvalues[k])
+        h = self.scenario.time_step
+        s = np.log(z) / h if z != 0 else complex(-np.inf, 0.0)
+        mag = abs(s)
+        zeta = -s.real / mag if np.isfinite(mag) and mag > 0 else 1.0
+        share = self.participation[k]
+        return Mode(
+            eigenvalue=z,
+            magnitude=abs(z),
+            rate=float(s.real),
+            frequency=float(abs(s.imag) / (2 * math.pi)),
+            damping_ratio=float(zeta),
+            dominant_joint=int(np.argmax(share)) + 1,
+            joint_participation=share,
+        )
+
+    def slowest_mode(self) -> Mode:
+        """The mode with the largest |z| (the slowest decay, or the fastest growth)."""
+        return self.mode(int(np.argmax(np.abs(self.eigenvalues))))
+
+    def least_damped_mode(self) -> Mode | None:
+        """The oscillatory mode (Im z > 0) with the smallest damping ratio; None if none."""
+        oscillatory = [k for k, z in enumerate(self.eigenvalues) if z.imag > 1e-12 * max(1.0, abs(z))]
+        if not oscillatory:
+            return None
+        return min((self.mode(k) for k in oscillatory), key=lambda m: m.damping_ratio)
+
+
+def _participation(A_mm, joints, n):
+    """Eigenvalues of A_mm and, per mode, each joint's share of |l_ik r_ik| (lᵀr = 1)."""
+    z, right = np.linalg.eig(A_mm)
+    left = np.linalg.inv(right)  # rows: left eigenvectors normalized so that lᵀr = 1
+    p = np.abs(right * left.T)  # p[i, k] = |r_ik l_ki|
+    share = np.zeros((len(z), n))
+    for j in range(n):
+        share[:, j] = p[joints == j].sum(axis=0)
+    total = share.sum(axis=1, keepdims=True)
+    return z, share / np.where(total > 0, total, 1.0)
+
+
+def linearize(scenario: Scenario, goal=None) -> Linearization:
+    """The closed loop of ``scenario`` linearized at the equilibrium at ``goal`` (default
+    the scenario's target); see the module docstring for the what and the rule."""
+    start = time.perf_counter()
+    s = linearization_scenario(scenario, goal)
+    aic = build_diagram(s, loggers=False)
+    context = equilibrium_context(aic)
+    x_eq = stacked_discrete_state(context)
+    diagram_ad = aic.diagram.ToAutoDiffXd()
+    context_ad = diagram_ad.CreateDefaultContext()
+    context_ad.SetTimeStateAndParametersFrom(context)
+    set_stacked_discrete_state(context_ad, InitializeAutoDiff(x_eq).ravel())
+    x_next = step(diagram_ad, context_ad)
+    A = ExtractGradient(x_next)
+    values = np.array([v.value() for v in x_next])
+    moved = ~np.isclose(values, x_eq, rtol=1e-9, atol=1e-9)  # τ⁻¹ = inf stays inf
+    if np.any(moved):
+        raise RuntimeError(f"not an equilibrium: one step moves {np.flatnonzero(moved).tolist()} by {(values - x_eq)[moved]}")
+    n = s.num_joints
+    labels, joints = _state_labels(aic.diagram, context, n)
+    moving = ~np.all(A == np.eye(len(x_eq)), axis=1)
+    eigenvalues, participation = _participation(A[np.ix_(moving, moving)], joints[moving], n)
+    return Linearization(
+        scenario=s,
+        A=A,
+        x_eq=x_eq,
+        labels=labels,
+        joints=joints,
+        moving=moving,
+        eigenvalues=eigenvalues,
+        participation=participation,
+        seconds=time.perf_counter() - start,
+    )
+
+
+def goals(scenario: Scenario) -> dict:
+    """The equilibria of the scenario's task, by name: its target for the step task, every
+    distinct goal of the schedule for pick-and-place."""
+    if scenario.task != "pick_and_place":
+        return {"target": scenario.per_joint("target")}
+    _, values = target_schedule(scenario)
+    out = {}
+    for column in values.T:
+        name = next((k for k, g in PANDA_GOALS.items() if np.array_equal(g, column)), None)
+        out.setdefault(name or f"goal{len(out)}", column)
+    return out
+
+
+def linearize_scenario(scenario: Scenario) -> tuple[str, Linearization, dict]:
+    """Linearizes at every goal of the task; returns (worst goal, its linearization, the
+    spectral radius at each goal)."""
+    results = {name: linearize(scenario, goal) for name, goal in goals(scenario).items()}
+    radii = {name: r.spectral_radius for name, r in results.items()}
+    worst = max(radii, key=radii.get)
+    return worst, results[worst], radii
+
+
+# ------------------------------------------------------------------ grids and maps
+def replace_field(scenario: Scenario, key: str, value) -> Scenario:
+    """``scenario`` with field ``key`` (dotted for nested, e.g. ``msd.mass``) set to
+    ``value`` (a scalar goes into a list field as a one-element list)."""
+    head, _, rest = key.partition(".")
+    names = {f.name: f for f in dataclasses.fields(Scenario)}
+    if head not in names:
+        raise ValueError(f"--grid: '{key}' is not a scenario field; allowed: {sorted(names)}")
+    if rest:
+        inner = getattr(scenario, head)
+        inner_names = [f.name for f in dataclasses.fields(inner)]
+        if rest not in inner_names:
+            raise ValueError(f"--grid: '{key}' is not a field; allowed: {[f'{head}.{n}' for n in inner_names]}")
+        return scenario.replace(**{head: dataclasses.replace(inner, **{rest: float(value)})})
+    current = getattr(scenario, head)
+    if isinstance(current, list) and not isinstance(value, (list, tuple)):
+        value = [value]
+    return scenario.replace(**{head: value})
+
+
+def parse_grid(items) -> dict:
+    """``["tau_inv=0.5,1,2", "sigma_mu_inv=0.1,0.5"]`` → {"tau_inv": [0.5, 1.0, 2.0], ...}
+    (each value read as YAML: ``.inf`` allowed)."""
+    from pydrake.common.yaml import yaml_load
+
+    grid = {}
+    for item in items or []:
+        key, sep, text = item.partition("=")
+        key = key.strip()
+        if not sep or not key or not text.strip():
+            raise ValueError(f"--grid: expected key=v1,v2,..., got '{item}'")
+        if key in grid:
+            raise ValueError(f"--grid: '{key}' is given twice")
+        values = []
+        for part in text.split(","):
+            value = yaml_load(data=f"value: {part.strip()}")["value"]
+            if not isinstance(value, (int, float)) or isinstance(value, bool):
+                raise ValueError(f"--grid: {key} value '{part.strip()}' is not a number; allowed: numbers (.inf for infinity)")
+            values.append(float(value))
+        grid[key] = values
+    return grid
+
+
+def grid_points(base: Scenario, grid: dict) -> list[tuple[dict, Scenario]]:
+    """Every combination of the grid's values (the first key varies slowest), validated."""
+    keys = list(grid)
+    points = []
+    for combo in itertools.product(*(grid[k] for k in keys)):
+        s = base
+        for key, value in zip(keys, combo):
+            s = replace_field(s, key, value)
+        points.append((dict(zip(keys, combo)), validate(s)))
+    return points
+
+
+def row(varied: dict, scenario: Scenario) -> dict:
+    """One table row: the varied fields, then the metrics of the worst goal."""
+    worst, lin, radii = linearize_scenario(scenario)
+    slow, weak = lin.slowest_mode(), lin.least_damped_mode()
+    out = dict(varied)
+    out.update(
+        spectral_radius=lin.spectral_radius,
+        stable=lin.stable,
+        worst_goal=worst,
+        num_states=len(lin.x_eq),
+        num_moving_states=int(lin.moving.sum()),
+        slowest_abs_eigenvalue=slow.magnitude,
+        slowest_rate=slow.rate,
+        slowest_frequency_hz=slow.frequency,
+        slowest_dominant_joint=slow.dominant_joint,
+        least_damped_ratio=weak.damping_ratio if weak else math.nan,
+        least_damped_frequency_hz=weak.frequency if weak else math.nan,
+        least_damped_abs_eigenvalue=weak.magnitude if weak else math.nan,
+        least_damped_dominant_joint=weak.dominant_joint if weak else 0,
+        learner="frozen at initial values",
+        seconds=lin.seconds,
+    )
+    for name, radius in radii.items():
+        if len(radii) > 1:
+            out[f"spectral_radius_{name}"] = radius
+    return out
+
+
+def _row_job(job):
+    return row(*job)
+
+
+def stability_map(base: Scenario, grid: dict, *, workers: int = 1) -> list[dict]:
+    """A row per grid point (see :func:`row`), in :func:`grid_points` order, computed on
+    ``workers`` processes (a linearization of the Panda takes about 0.1 s, mostly building
+    its diagram)."""
+    jobs = grid_points(base, grid) if grid else [({}, validate(base))]
+    if workers <= 1 or len(jobs) < 2:
+        return [row(*job) for job in jobs]
+    import multiprocessing
+    from concurrent.futures import ProcessPoolExecutor
+
+    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_row_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+
+
+# ------------------------------------------------------------------ outputs
+def write_table(rows: list[dict], out_dir: str) -> list[str]:
+    """DIR/stability.csv (and stability.parquet when pandas and pyarrow are installed)."""
+    import csv
+
+    os.makedirs(out_dir, exist_ok=True)
+    columns = list(dict.fromkeys(k for r in rows for k in r))
+    path = os.path.join(out_dir, "stability.csv")
+    with open(path, "w", newline="") as f:
+        writer = csv.DictWriter(f, fieldnames=columns)
+        writer.writeheader()
+        writer.writerows(rows)
+    written = [path]
+    try:
+        import pandas as pd
+
+        parquet = os.path.join(out_dir, "stability.parquet")
+        pd.DataFrame(rows, columns=columns).to_parquet(parquet)
+        written.append(parquet)
+    except ImportError:
+        pass
+    return written
+
+
+def _axis_scale(values) -> str:
+    v = np.asarray(values, float)
+    return "log" if np.all(v > 0) and v.max() / v.min() > 20 else "linear"
+
+
+LABELS = {
+    "tau_inv": "τ⁻¹",
+    "sigma_mu_inv": "Σ_μ⁻¹",
+    "sigma_mu_prime_inv": "Σ_μ'⁻¹",
+    "sigma_o_inv": "Σ_o⁻¹",
+    "sigma_o_prime_inv": "Σ_o'⁻¹",
+    "kappa_mu": "κ_μ (1/s)",
+    "kappa_a": "κ_a (1/s)",
+}
+
+
+def radius_grid(rows, x_key, y_key, fixed=None):
+    """(x values, y values, ρ as a len(y) × len(x) array) from rows (others fixed)."""
+    fixed = fixed or {}
+    rows = [r for r in rows if all(r[k] == v for k, v in fixed.items())]
+    xs = sorted({r[x_key] for r in rows})
+    ys = sorted({r[y_key] for r in rows})
+    rho = np.full((len(ys), len(xs)), np.nan)
+    for r in rows:
+        rho[ys.index(r[y_key]), xs.index(r[x_key])] = r["spectral_radius"]
+    return np.array(xs), np.array(ys), rho
+
+
+def plot_map(ax, xs, ys, rho, x_key, y_key):
+    """ρ over (x, y) with the |λ| = 1 contour; returns the colour mesh."""
+    from matplotlib.colors import TwoSlopeNorm
+
+    for key, v in ((x_key, xs), (y_key, ys)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"--grid: {key} has non-finite values {v.tolist()}; a map axis needs finite values")
+    lo, hi = np.nanmin(rho), np.nanmax(rho)
+    norm = TwoSlopeNorm(vcenter=1.0, vmin=min(lo, 1.0 - 1e-6), vmax=max(hi, 1.0 + 1e-6))
+    mesh = ax.pcolormesh(xs, ys, rho, cmap="RdBu_r", norm=norm, shading="nearest")
+    if lo < 1.0 < hi:
+        ax.contour(xs, ys, rho, levels=[1.0], colors="k", linewidths=1.5)
+    ax.set_xscale(_axis_scale(xs))
+    ax.set_yscale(_axis_scale(ys))
+    ax.set_xlabel(LABELS.get(x_key, x_key))
+    ax.set_ylabel(LABELS.get(y_key, y_key))
+    return mesh
+
+
+def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
+    """A heatmap of ρ over the first two grid axes for each combination of the others."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    keys = list(grid)
+    if len(keys) < 2:
+        return []
+    x_key, y_key, others = keys[0], keys[1], keys[2:]
+    written = []
+    for combo in itertools.product(*(grid[k] for k in others)):
+        fixed = dict(zip(others, combo))
+        xs, ys, rho = radius_grid(rows, x_key, y_key, fixed)
+        fig, ax = plt.subplots(figsize=(6, 4.5))
+        mesh = plot_map(ax, xs, ys, rho, x_key, y_key)
+        fig.colorbar(mesh, ax=ax, label="spectral radius ρ (one 1 ms step)")
+        suffix = "".join(f"_{k}={v:g}" for k, v in fixed.items())
+        ax.set_title((title + " " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())).strip() or None, fontsize=9)
+        fig.tight_layout()
+        path = os.path.join(out_dir, f"stability_{x_key}_{y_key}{suffix}.png")
+        fig.savefig(path, dpi=120)
+        plt.close(fig)
+        written.append(path)
+    return written
+
+
+def eigenvalue_table(lin: Linearization) -> list[dict]:
+    """Every eigenvalue of the moving block with its mode figures, slowest first."""
+    order = np.argsort(-np.abs(lin.eigenvalues))
+    out = []
+    for k in order:
+        m = lin.mode(int(k))
+        out.append(
+            dict(
+                real=m.eigenvalue.real,
+                imag=m.eigenvalue.imag,
+                abs=m.magnitude,
+                rate_per_s=m.rate,
+                frequency_hz=m.frequency,
+                damping_ratio=m.damping_ratio,
+                dominant_joint=m.dominant_joint,
+            )
+        )
+    return out
+
+
+# ------------------------------------------------------------------ checks by simulation
+def perturbation_response(scenario: Scenario, *, goal=None, delta=1e-4, duration=3.0, sample_every=10):
+    """A noise-free float simulation of the linearized loop from its equilibrium with every
+    joint position moved by ``delta``: (sample times, max_j |q_j − μ_d,j|). The state is
+    set after ``Simulator.Initialize()`` (whose initialization event would reset the
+    torque limiter's last torque)."""
+    from pydrake.systems.analysis import Simulator
+
+    s = linearization_scenario(scenario, goal)
+    aic = build_diagram(s, loggers=False)
+    context = equilibrium_context(aic)
+    x_eq = stacked_discrete_state(context)
+    simulator = Simulator(aic.diagram, context)
+    simulator.Initialize()
+    set_stacked_discrete_state(context, x_eq)
+    plant = aic.plant_ports.plant
+    plant_context = plant.GetMyMutableContextFromRoot(context)
+    mu_d = s.per_joint("target")
+    plant.SetPositions(plant_context, mu_d + delta)
+    h = s.time_step
+    steps = int(round(duration / h))
+    times, deviation = [0.0], [delta]
+    for k in range(sample_every, steps + 1, sample_every):
+        simulator.AdvanceTo(k * h)
+        q = plant.GetPositions(plant_context)
+        times.append(k * h)
+        deviation.append(float(np.max(np.abs(q - mu_d))))
+    return np.array(times), np.array(deviation)

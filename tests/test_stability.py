@@ -1,0 +1,134 @@
+"""The closed loop linearized by Drake: A is one simulated step's Jacobian, the frozen
+states are left out by rule, and the map agrees with Routh, with simulation and with
+the Panda runs of Tables I–II."""
+
+import math
+
+import numpy as np
+import pytest
+from pydrake.systems.analysis import Simulator
+
+from drake_aic import stability as st
+from drake_aic.config import load_scenario
+from drake_aic.diagram import build_diagram
+
+
+def _one_simulated_step(aic, context, x):
+    """x_{k+1} of the float diagram from x at t = 0, through Drake's Simulator."""
+    context.SetTime(0.0)
+    simulator = Simulator(aic.diagram, context)
+    simulator.Initialize()
+    st.set_stacked_discrete_state(context, x)  # after Initialize (its event resets the limiter)
+    simulator.AdvanceTo(aic.scenario.time_step)
+    return st.stacked_discrete_state(context)
+
+
+@pytest.mark.parametrize("plant, columns", [("msd", None), ("panda", 24)])
+def test_jacobian_matches_finite_difference_of_one_simulated_step(plant, columns):
+    lin = st.linearize(load_scenario(plant, ["sigma_mu_inv=0.3"]))
+    aic = build_diagram(lin.scenario, loggers=False)
+    context = st.equilibrium_context(aic)
+    x_eq = st.stacked_discrete_state(context)
+    np.testing.assert_array_equal(x_eq, lin.x_eq)
+    np.testing.assert_allclose(_one_simulated_step(aic, context, x_eq), x_eq, rtol=0, atol=1e-12)
+    picked = np.arange(len(x_eq))
+    if columns is not None:  # every moving state of the Panda and a spread of the others
+        rng = np.random.default_rng(0)
+        picked = np.union1d(rng.choice(np.flatnonzero(lin.moving), columns, replace=False), [len(x_eq) - 1])
+    for i in picked:
+        delta = 1e-6 * max(1.0, abs(x_eq[i]))
+        e = np.zeros_like(x_eq)
+        e[i] = delta
+        column = (_one_simulated_step(aic, context, x_eq + e) - _one_simulated_step(aic, context, x_eq - e)) / (2 * delta)
+        np.testing.assert_allclose(column, lin.A[:, i], rtol=1e-6, atol=1e-6, err_msg=f"column {i} ({lin.labels[i]})")
+
+
+def test_states_that_never_move_are_left_out_by_rule():
+    lin = st.linearize(load_scenario("msd"))
+    frozen = [label for label, m in zip(lin.labels, lin.moving) if not m]
+    # the learner's Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹ and the controller's clip count
+    assert frozen == ["controller[1][0]", "learner[0][0]", "learner[0][1]", "learner[1][0]"]
+    full = np.linalg.eigvals(lin.A)
+    assert np.sum(np.isclose(full, 1.0, rtol=0, atol=1e-12)) == len(frozen)
+    np.testing.assert_allclose(np.sort(np.abs(full))[: lin.moving.sum()], np.sort(np.abs(lin.eigenvalues)), atol=1e-12)
+    assert 0.99 < lin.spectral_radius < 1.0  # the paper's msd tuning is stable, barely below the λ = 1 of the frozen states
+
+
+def test_pid_limit_map_boundary_is_routh():
+    """τ⁻¹ = .inf: the loop is m s³ + c s² + (k + k_p) s + k_i, k_p = κ_a Σ_o'⁻¹, k_i = κ_a Σ_o⁻¹,
+    stable iff c (k + k_p) > m k_i. Every grid point farther than one grid step (in Σ_o⁻¹) from
+    that boundary is on Routh's side of it."""
+    base = load_scenario("msd", ["tau_inv=.inf"])
+    m, c, k, kappa_a = base.msd.mass, base.msd.damping, base.msd.stiffness, base.kappa_a[0]
+    sigma_o = np.linspace(0.005, 0.15, 30)
+    sigma_o_prime = np.linspace(0.05, 1.2, 8)
+    rows = st.stability_map(base, {"sigma_o_inv": sigma_o.tolist(), "sigma_o_prime_inv": sigma_o_prime.tolist()})
+    step = sigma_o[1] - sigma_o[0]
+    decided = 0
+    for r in rows:
+        critical = c * (k + kappa_a * r["sigma_o_prime_inv"]) / (m * kappa_a)  # Σ_o⁻¹ on the boundary
+        if abs(r["sigma_o_inv"] - critical) <= step:
+            continue
+        decided += 1
+        assert r["stable"] == (r["sigma_o_inv"] < critical), r
+    assert decided > 0.8 * len(rows)
+    assert {r["stable"] for r in rows} == {True, False}
+
+
+def _window_growth(t, deviation):
+    """max deviation over the last quarter of the run / over the quarter before it."""
+    q = len(t) // 4
+    return deviation[3 * q :].max() / deviation[2 * q : 3 * q].max(), t[q] - t[0]
+
+
+@pytest.mark.parametrize(
+    "plant, grid, duration",
+    [
+        ("msd", {"tau_inv": [1.0, 5.0], "sigma_mu_inv": [0.1, 1.0, 2.0]}, 4.0),
+        ("panda", {"sigma_mu_inv": [0.1, 1.0], "tau_inv": [1.0, 3.0]}, 4.0),
+    ],
+)
+def test_simulation_grows_or_decays_as_the_spectral_radius_says(plant, grid, duration):
+    """From every joint 1e-4 rad off the goal, noise-free: the deviation grows where ρ > 1 (at
+    about the rate ρ gives) and decays where ρ < 1 (a decay may be faster: the slowest mode
+    is not always the one excited most). Band: points whose predicted
+    factor over a quarter of the run, ρ^(N/4), lies within [e^-½, e^½] are not judged."""
+    base = load_scenario(plant, ["task=step"])
+    judged = 0
+    for varied, scenario in st.grid_points(base, grid):
+        lin = st.linearize(scenario)
+        t, deviation = st.perturbation_response(scenario, duration=duration)
+        measured, window = _window_growth(t, deviation)
+        predicted = lin.spectral_radius ** (window / scenario.time_step)
+        if abs(math.log(predicted)) < 0.5:
+            continue
+        judged += 1
+        assert (measured > 1) == (predicted > 1), (varied, lin.spectral_radius, measured, predicted)
+        if predicted > 1:  # the growing mode ends up dominating: its rate is the measured one
+            assert abs(math.log(measured) - math.log(predicted)) < 0.5 * math.log(predicted), (varied, measured, predicted)
+    assert judged >= len(st.grid_points(base, grid)) - 2
+
+
+# Tables I–II of the paper on the Panda (drake_aic/experiments/panda.py: the tuned scenario
+# with Σ_μ⁻¹ ∈ {0.1, 0.3, 0.5} and τ⁻¹ ∈ {2, 3}, pick-and-place). Without updates two runs
+# diverged into the torque limits (docs/results.md: Σ_μ⁻¹ = 0.5, τ⁻¹ = 3); the tuned one settled.
+DIVERGED = (["sigma_mu_inv=0.5"], ["tau_inv=3.0"])
+SETTLED = (["sigma_mu_inv=0.1"],)
+# Never settled within 2 % but did not diverge either (overshoot 0.11 and 0.67 rad):
+OSCILLATED = (["sigma_mu_inv=0.3"], ["tau_inv=2.0"])
+# With updates (κ_σ = 1, κ_τ = 0.01) no run diverged; they ended at Σ_o⁻¹ ≈ 5.68, Σ_o'⁻¹ ≈ 5.50
+# (every joint, t = 30 s) with τ⁻¹ within 0.01 of its start (docs/results/panda_results.json).
+WITH_UPDATES_END = ["sigma_o_inv=5.68", "sigma_o_prime_inv=5.5"]
+
+
+def test_tables_I_II_diverging_cases_are_unstable_and_the_tuned_one_stable():
+    radius = lambda overrides: st.linearize_scenario(load_scenario("panda", overrides))[1].spectral_radius  # noqa: E731
+    for case in DIVERGED:
+        assert radius(case) > 1.0003, case  # grows by e at least every 3.3 s
+    for case in SETTLED:
+        assert radius(case) < 0.9999, case  # decays by e at least every 10 s
+    for case in OSCILLATED:
+        # weakly unstable: growing by e no faster than every 8 s, longer than a 6 s segment
+        assert 1.0 < radius(case) < 1.000125, case
+    for case in DIVERGED + SETTLED + OSCILLATED:
+        assert radius(case + WITH_UPDATES_END) < 0.9999, case  # where the learned precisions took each run
