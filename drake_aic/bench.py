@@ -833,9 +833,23 @@ def report_markdown(r: dict, figure: str) -> str:
               "variant alike."]
     parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
     parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
+    if "stability" in r:
+        st = r["stability"]
+        parts += ["## Stability maps (`drake-aic stability`)",
+                  f"One linearization of the Panda loop ({st['panda_states']} states, build and AutoDiffXd conversion "
+                  f"included): {st['panda_linearization_s']:.3f} s (median of 5). A {st['map_points']}-point map on "
+                  f"{st['map_workers']} processes, pool start included: {st['map_wall_s']:.1f} s "
+                  f"({st['map_s_per_point']:.3f} s per point)."]
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
+
+
+def measure_stability(settings: Settings) -> dict:
+    """One linearization of the Panda loop and a 20 × 20 map of it on 2 cores (4 × 4 quick)."""
+    from drake_aic.stability import bench_stability
+
+    return bench_stability(workers=2, size=4 if settings is QUICK else 20)
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -855,6 +869,7 @@ def measure(settings: Settings, quick: bool) -> dict:
     r["memory"] = phase("memory", measure_memory)
     r["sweep"] = phase("sweep", measure_sweep)
     r["profile"] = phase("profile", measure_profile)
+    r["stability"] = phase("stability", measure_stability)
     r["targets"] = evaluate_targets(r)
     return r
 

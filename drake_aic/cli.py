@@ -42,6 +42,13 @@ def cmd_diagram(args):
 
 
 def cmd_reproduce(args):
+    if args.plant == "stability":
+        from drake_aic.experiments.stability import reproduce
+
+        markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "stability.md")
+        reproduce(args.out, markdown)
+        print(f"wrote figures and tables into {args.out} and {markdown}")
+        return
     markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md" if args.plant == "msd" else "results.md")
     if args.plant == "msd":
         from drake_aic.experiments.msd import reproduce
@@ -89,6 +96,27 @@ def cmd_bench(args):
     return bench_main(out_dir=args.out, report=args.report, quick=args.quick, check=args.check)
 
 
+def cmd_stability(args):
+    """The closed loop linearized at the goal over a grid: table, eigenvalues, heatmaps."""
+    from drake_aic import stability as st
+
+    base = _scenario(args)
+    grid = st.parse_grid(args.grid)
+    rows, eigen = st.stability_map(base, grid, workers=args.workers, eigenvalues=True)
+    written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
+    written += st.write_maps(rows, grid, args.out, title=args.plant)
+    print(f"{st.LEARNER_NOTE}; {st.LIMITS_NOTE}")
+    for r in rows[:20]:
+        varied = ", ".join(f"{k} = {r[k]:g}" for k in grid)
+        print(
+            f"{varied or args.plant}: ρ = {r['spectral_radius']:.6f} ({'stable' if r['stable'] else 'UNSTABLE'}), "
+            f"slowest mode {r['slowest_rate']:+.3f} 1/s at {r['slowest_frequency_hz']:.2f} Hz (joint {r['slowest_dominant_joint']})"
+        )
+    if len(rows) > 20:
+        print(f"... {len(rows) - 20} more rows")
+    print("wrote " + ", ".join(written))
+
+
 def build_parser():
     parser = argparse.ArgumentParser(prog="drake-aic", description="Active inference controllers as Drake systems.")
     sub = parser.add_subparsers(dest="command", required=True)
@@ -109,10 +137,20 @@ def build_parser():
     p.add_argument("--max-depth", type=int, default=1, help="subdiagram depth to expand (default 1)")
     p.set_defaults(func=cmd_diagram)
 
-    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd) or tables (panda)")
-    p.add_argument("plant", choices=list(PLANTS))
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda) or the stability maps")
+    p.add_argument("plant", choices=list(PLANTS) + ["stability"])
     p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("stability", help="the closed loop linearized at the goal: spectral radius over a grid")
+    scenario_args(p)
+    p.add_argument(
+        "--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+        help="values of one scenario field (repeat for more axes; the first two are the heatmap's)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="processes for the linearizations (default 2)")
+    p.add_argument("--out", required=True, help="folder for stability.csv, eigenvalues.csv and the heatmaps")
+    p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
     p.add_argument("--out", default="out/demo")

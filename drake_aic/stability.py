@@ -116,14 +116,22 @@ def _has(diagram, name) -> bool:
     return any(s.get_name() == name for s in diagram.GetSystems())
 
 
-def equilibrium_context(aic: AicDiagram):
-    """A root context of ``aic`` (built from :func:`linearization_scenario`) at the goal
-    equilibrium: plant and belief at the goal, the action that holds the plant there, the
-    torque limiter's last torque equal to the total torque. Raises ValueError when the
-    holding torque lies outside ``action_limit`` (no equilibrium inside the limits)."""
+def equilibrium_context(aic: AicDiagram, goal=None):
+    """A root context of ``aic`` (built from :func:`linearization_scenario`) at the
+    equilibrium at ``goal`` (default: the scenario's target): target, plant and belief at
+    the goal, the action that holds the plant there, the torque limiter's last torque equal
+    to the total torque. Raises ValueError when the holding torque lies outside
+    ``action_limit`` (no equilibrium inside the limits)."""
     s = aic.scenario
     context = aic.create_context()
     plant = aic.plant_ports.plant
+    if goal is not None:  # the same diagram at another goal: the step target is a ConstantVectorSource
+        goal = np.asarray(goal, float)
+        target = aic.system("target")
+        target.get_mutable_source_value(target.GetMyMutableContextFromRoot(context)).SetFromVector(goal)
+        plant.SetPositions(plant.GetMyMutableContextFromRoot(context), goal)
+        estimator_context = aic.system("estimator").GetMyMutableContextFromRoot(context)
+        estimator_context.SetDiscreteState(0, np.concatenate([goal, np.zeros(2 * len(goal))]))  # μ, μ', μ''
     u = _holding_torque(plant, plant.GetMyContextFromRoot(context))
     controller = aic.system("controller")
     controller_context = controller.GetMyMutableContextFromRoot(context)
@@ -263,36 +271,47 @@ def _participation(A_mm, joints, n):
 def linearize(scenario: Scenario, goal=None) -> Linearization:
     """The closed loop of ``scenario`` linearized at the equilibrium at ``goal`` (default
     the scenario's target); see the module docstring for the what and the rule."""
+    return linearize_goals(scenario, {"goal": goal})["goal"]
+
+
+def linearize_goals(scenario: Scenario, goals: dict) -> dict:
+    """:func:`linearize` at each of ``goals`` (name → goal, None for the scenario's
+    target), building and converting the diagram once."""
     start = time.perf_counter()
-    s = linearization_scenario(scenario, goal)
+    first = next(iter(goals.values()))
+    s = linearization_scenario(scenario, first)
     aic = build_diagram(s, loggers=False)
-    context = equilibrium_context(aic)
-    x_eq = stacked_discrete_state(context)
     diagram_ad = aic.diagram.ToAutoDiffXd()
     context_ad = diagram_ad.CreateDefaultContext()
-    context_ad.SetTimeStateAndParametersFrom(context)
-    set_stacked_discrete_state(context_ad, InitializeAutoDiff(x_eq).ravel())
-    x_next = step(diagram_ad, context_ad)
-    A = ExtractGradient(x_next)
-    values = np.array([v.value() for v in x_next])
-    moved = ~np.isclose(values, x_eq, rtol=1e-9, atol=1e-9)  # τ⁻¹ = inf stays inf
-    if np.any(moved):
-        raise RuntimeError(f"not an equilibrium: one step moves {np.flatnonzero(moved).tolist()} by {(values - x_eq)[moved]}")
-    n = s.num_joints
-    labels, joints = _state_labels(aic.diagram, context, n)
-    moving = ~np.all(A == np.eye(len(x_eq)), axis=1)
-    eigenvalues, participation = _participation(A[np.ix_(moving, moving)], joints[moving], n)
-    return Linearization(
-        scenario=s,
-        A=A,
-        x_eq=x_eq,
-        labels=labels,
-        joints=joints,
-        moving=moving,
-        eigenvalues=eigenvalues,
-        participation=participation,
-        seconds=time.perf_counter() - start,
-    )
+    out = {}
+    for name, goal in goals.items():
+        context = equilibrium_context(aic, None if goal is None else goal)
+        x_eq = stacked_discrete_state(context)
+        context_ad.SetTimeStateAndParametersFrom(context)
+        set_stacked_discrete_state(context_ad, InitializeAutoDiff(x_eq).ravel())
+        x_next = step(diagram_ad, context_ad)
+        A = ExtractGradient(x_next)
+        values = np.array([v.value() for v in x_next])
+        moved = ~np.isclose(values, x_eq, rtol=1e-9, atol=1e-9)  # τ⁻¹ = inf stays inf
+        if np.any(moved):
+            raise RuntimeError(f"not an equilibrium: one step moves {np.flatnonzero(moved).tolist()} by {(values - x_eq)[moved]}")
+        n = s.num_joints
+        labels, joints = _state_labels(aic.diagram, context, n)
+        moving = ~np.all(A == np.eye(len(x_eq)), axis=1)
+        eigenvalues, participation = _participation(A[np.ix_(moving, moving)], joints[moving], n)
+        out[name] = Linearization(
+            scenario=s if goal is first else linearization_scenario(scenario, goal),
+            A=A,
+            x_eq=x_eq,
+            labels=labels,
+            joints=joints,
+            moving=moving,
+            eigenvalues=eigenvalues,
+            participation=participation,
+            seconds=time.perf_counter() - start,
+        )
+        start = time.perf_counter()
+    return out
 
 
 def goals(scenario: Scenario) -> dict:
@@ -311,7 +330,7 @@ def goals(scenario: Scenario) -> dict:
 def linearize_scenario(scenario: Scenario) -> tuple[str, Linearization, dict]:
     """Linearizes at every goal of the task; returns (worst goal, its linearization, the
     spectral radius at each goal)."""
-    results = {name: linearize(scenario, goal) for name, goal in goals(scenario).items()}
+    results = linearize_goals(scenario, goals(scenario))
     radii = {name: r.spectral_radius for name, r in results.items()}
     worst = max(radii, key=radii.get)
     return worst, results[worst], radii
@@ -372,8 +391,9 @@ def grid_points(base: Scenario, grid: dict) -> list[tuple[dict, Scenario]]:
     return points
 
 
-def row(varied: dict, scenario: Scenario) -> dict:
-    """One table row: the varied fields, then the metrics of the worst goal."""
+def evaluate(varied: dict, scenario: Scenario) -> tuple[dict, list[dict]]:
+    """One table row (the varied fields, then the metrics at the worst goal) and the
+    eigenvalues of that goal's moving block (see :func:`eigenvalue_table`)."""
     worst, lin, radii = linearize_scenario(scenario)
     slow, weak = lin.slowest_mode(), lin.least_damped_mode()
     out = dict(varied)
@@ -394,38 +414,70 @@ def row(varied: dict, scenario: Scenario) -> dict:
         learner="frozen at initial values",
         seconds=lin.seconds,
     )
-    for name, radius in radii.items():
-        if len(radii) > 1:
-            out[f"spectral_radius_{name}"] = radius
-    return out
+    if len(radii) > 1:
+        out.update({f"spectral_radius_{name}": radius for name, radius in radii.items()})
+    eigen = [dict(varied, goal=worst, **e) for e in eigenvalue_table(lin)]
+    return out, eigen
 
 
-def _row_job(job):
-    return row(*job)
+def _evaluate_job(job):
+    return evaluate(*job)
 
 
-def stability_map(base: Scenario, grid: dict, *, workers: int = 1) -> list[dict]:
-    """A row per grid point (see :func:`row`), in :func:`grid_points` order, computed on
-    ``workers`` processes (a linearization of the Panda takes about 0.1 s, mostly building
-    its diagram)."""
-    jobs = grid_points(base, grid) if grid else [({}, validate(base))]
-    if workers <= 1 or len(jobs) < 2:
-        return [row(*job) for job in jobs]
+MIN_PARALLEL = 16  # jobs below which a process pool costs more than it saves
+
+
+def evaluate_points(jobs, *, workers: int = 1) -> list[tuple[dict, list[dict]]]:
+    """:func:`evaluate` over (varied, scenario) jobs, in order, on ``workers`` processes.
+    One Panda linearization takes about 0.1 s (mostly building its diagram) and a worker
+    process about 2 s to start (importing Drake), so fewer than ``MIN_PARALLEL`` jobs run
+    here, serially."""
+    jobs = list(jobs)
+    if workers <= 1 or len(jobs) < MIN_PARALLEL:
+        return [evaluate(*job) for job in jobs]
     import multiprocessing
     from concurrent.futures import ProcessPoolExecutor
 
-    with ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) as pool:
-        return list(pool.map(_row_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+    with ProcessPoolExecutor(min(workers, len(jobs)), mp_context=multiprocessing.get_context("spawn")) as pool:
+        return list(pool.map(_evaluate_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
+
+
+def stability_map(base: Scenario, grid: dict, *, workers: int = 1, eigenvalues: bool = False):
+    """A row per grid point (see :func:`evaluate`), in :func:`grid_points` order. With
+    ``eigenvalues=True``, returns (rows, eigenvalue rows with the point's row index)."""
+    jobs = grid_points(base, grid) if grid else [({}, validate(base))]
+    results = evaluate_points(jobs, workers=workers)
+    rows = [r for r, _ in results]
+    if not eigenvalues:
+        return rows
+    return rows, [dict(point=i, **e) for i, (_, eig) in enumerate(results) for e in eig]
+
+
+def boundary(scenario: Scenario, key: str, lo: float, hi: float, *, tol: float = 1e-4) -> float:
+    """The value of ``key`` in [lo, hi] where ρ crosses 1 (bisection, relative ``tol``),
+    ρ < 1 at ``lo`` and ρ > 1 at ``hi`` (or the reverse); NaN if ρ − 1 has one sign."""
+    radius = lambda v: linearize_scenario(replace_field(scenario, key, v))[1].spectral_radius  # noqa: E731
+    f_lo, f_hi = radius(lo) - 1.0, radius(hi) - 1.0
+    if f_lo * f_hi > 0:
+        return math.nan
+    while hi - lo > tol * abs(hi):
+        mid = 0.5 * (lo + hi)
+        f_mid = radius(mid) - 1.0
+        if (f_mid > 0) == (f_hi > 0):
+            hi, f_hi = mid, f_mid
+        else:
+            lo, f_lo = mid, f_mid
+    return 0.5 * (lo + hi)
 
 
 # ------------------------------------------------------------------ outputs
-def write_table(rows: list[dict], out_dir: str) -> list[str]:
-    """DIR/stability.csv (and stability.parquet when pandas and pyarrow are installed)."""
+def write_table(rows: list[dict], out_dir: str, name: str = "stability") -> list[str]:
+    """DIR/NAME.csv (and NAME.parquet when pandas and pyarrow are installed)."""
     import csv
 
     os.makedirs(out_dir, exist_ok=True)
     columns = list(dict.fromkeys(k for r in rows for k in r))
-    path = os.path.join(out_dir, "stability.csv")
+    path = os.path.join(out_dir, f"{name}.csv")
     with open(path, "w", newline="") as f:
         writer = csv.DictWriter(f, fieldnames=columns)
         writer.writeheader()
@@ -434,7 +486,7 @@ def write_table(rows: list[dict], out_dir: str) -> list[str]:
     try:
         import pandas as pd
 
-        parquet = os.path.join(out_dir, "stability.parquet")
+        parquet = os.path.join(out_dir, f"{name}.parquet")
         pd.DataFrame(rows, columns=columns).to_parquet(parquet)
         written.append(parquet)
     except ImportError:
@@ -470,20 +522,39 @@ def radius_grid(rows, x_key, y_key, fixed=None):
     return np.array(xs), np.array(ys), rho
 
 
+def _edges(values, scale):
+    """Cell edges around grid values: midpoints (geometric on a log axis), ends mirrored."""
+    v = np.log(values) if scale == "log" else np.asarray(values, float)
+    if len(v) == 1:
+        mid = np.array([v[0] - 0.5, v[0] + 0.5])
+    else:
+        inner = 0.5 * (v[1:] + v[:-1])
+        mid = np.concatenate([[2 * v[0] - inner[0]], inner, [2 * v[-1] - inner[-1]]])
+    return np.exp(mid) if scale == "log" else mid
+
+
 def plot_map(ax, xs, ys, rho, x_key, y_key):
-    """ρ over (x, y) with the |λ| = 1 contour; returns the colour mesh."""
+    """ρ over (x, y) with the |λ| = 1 contour; returns the colour mesh. The colours span
+    1 ± the 90th percentile of |ρ − 1| (points beyond take the end colours), so one far
+    outlier does not wash out the region around 1."""
     from matplotlib.colors import TwoSlopeNorm
+    from matplotlib.ticker import FuncFormatter, NullFormatter
 
     for key, v in ((x_key, xs), (y_key, ys)):
         if not np.all(np.isfinite(v)):
             raise ValueError(f"--grid: {key} has non-finite values {v.tolist()}; a map axis needs finite values")
-    lo, hi = np.nanmin(rho), np.nanmax(rho)
-    norm = TwoSlopeNorm(vcenter=1.0, vmin=min(lo, 1.0 - 1e-6), vmax=max(hi, 1.0 + 1e-6))
-    mesh = ax.pcolormesh(xs, ys, rho, cmap="RdBu_r", norm=norm, shading="nearest")
-    if lo < 1.0 < hi:
+    span = max(float(np.nanpercentile(np.abs(rho - 1.0), 90)), 1e-6)
+    norm = TwoSlopeNorm(vcenter=1.0, vmin=1.0 - span, vmax=1.0 + span)
+    x_scale, y_scale = _axis_scale(xs), _axis_scale(ys)
+    mesh = ax.pcolormesh(_edges(xs, x_scale), _edges(ys, y_scale), rho, cmap="RdBu_r", norm=norm, shading="flat")
+    if np.nanmin(rho) < 1.0 < np.nanmax(rho) and len(xs) > 1 and len(ys) > 1:
         ax.contour(xs, ys, rho, levels=[1.0], colors="k", linewidths=1.5)
-    ax.set_xscale(_axis_scale(xs))
-    ax.set_yscale(_axis_scale(ys))
+    ax.set_xscale(x_scale)
+    ax.set_yscale(y_scale)
+    for axis, scale in ((ax.xaxis, x_scale), (ax.yaxis, y_scale)):
+        if scale == "log":
+            axis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:g}"))
+            axis.set_minor_formatter(NullFormatter())
     ax.set_xlabel(LABELS.get(x_key, x_key))
     ax.set_ylabel(LABELS.get(y_key, y_key))
     return mesh
@@ -506,7 +577,7 @@ def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
         xs, ys, rho = radius_grid(rows, x_key, y_key, fixed)
         fig, ax = plt.subplots(figsize=(6, 4.5))
         mesh = plot_map(ax, xs, ys, rho, x_key, y_key)
-        fig.colorbar(mesh, ax=ax, label="spectral radius ρ (one 1 ms step)")
+        fig.colorbar(mesh, ax=ax, extend="both", label="spectral radius ρ (one 1 ms step)")
         suffix = "".join(f"_{k}={v:g}" for k, v in fixed.items())
         ax.set_title((title + " " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())).strip() or None, fontsize=9)
         fig.tight_layout()
@@ -565,3 +636,32 @@ def perturbation_response(scenario: Scenario, *, goal=None, delta=1e-4, duration
         times.append(k * h)
         deviation.append(float(np.max(np.abs(q - mu_d))))
     return np.array(times), np.array(deviation)
+
+
+# ------------------------------------------------------------------ benchmark
+def bench_stability(workers: int = 2, size: int = 20) -> dict:
+    """Seconds for one linearization of the Panda loop (its step task at the tuned point;
+    the median of 5, each building the diagram and converting it) and for a ``size`` ×
+    ``size`` map of it over Σ_μ⁻¹ × τ⁻¹ on ``workers`` processes (pool start included)."""
+    from drake_aic.config import load_scenario
+
+    base = load_scenario("panda", ["task=step"])
+    linearize(base)  # warm: the first build reads the URDF
+    times = []
+    for _ in range(5):
+        start = time.perf_counter()
+        lin = linearize(base)
+        times.append(time.perf_counter() - start)
+    grid = {"sigma_mu_inv": np.geomspace(0.02, 2.0, size).tolist(), "tau_inv": np.geomspace(0.25, 8.0, size).tolist()}
+    start = time.perf_counter()
+    rows = stability_map(base, grid, workers=workers)
+    wall = time.perf_counter() - start
+    return {
+        "panda_linearization_s": float(np.median(times)),
+        "panda_states": len(lin.x_eq),
+        "panda_moving_states": int(lin.moving.sum()),
+        "map_points": len(rows),
+        "map_workers": workers,
+        "map_wall_s": wall,
+        "map_s_per_point": wall / len(rows),
+    }

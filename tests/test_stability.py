@@ -132,3 +132,44 @@ def test_tables_I_II_diverging_cases_are_unstable_and_the_tuned_one_stable():
         assert 1.0 < radius(case) < 1.000125, case
     for case in DIVERGED + SETTLED + OSCILLATED:
         assert radius(case + WITH_UPDATES_END) < 0.9999, case  # where the learned precisions took each run
+
+
+def test_cli_writes_a_row_per_grid_point_and_a_heatmap(tmp_path, capsys):
+    from drake_aic.cli import main
+
+    argv = ["stability", "msd", "--set", "kappa_mu=10", "--grid", "tau_inv=0.5,1,4", "--grid", "sigma_mu_inv=0.1,1"]
+    assert main(argv + ["--workers", "1", "--out", str(tmp_path)]) == 0
+    assert "learner frozen at its initial values" in capsys.readouterr().out
+    import csv
+
+    with open(tmp_path / "stability.csv") as f:
+        rows = list(csv.DictReader(f))
+    assert [(float(r["tau_inv"]), float(r["sigma_mu_inv"])) for r in rows] == [
+        (t, s) for t in (0.5, 1.0, 4.0) for s in (0.1, 1.0)
+    ]
+    expected = st.linearize(load_scenario("msd", ["kappa_mu=10", "tau_inv=4", "sigma_mu_inv=1"])).spectral_radius
+    assert float(rows[-1]["spectral_radius"]) == pytest.approx(expected, rel=1e-12)
+    assert (tmp_path / "stability_tau_inv_sigma_mu_inv.png").stat().st_size > 0
+    with open(tmp_path / "eigenvalues.csv") as f:
+        assert sum(1 for r in csv.DictReader(f) if r["point"] == "0") == 6  # the msd's moving states
+
+
+@pytest.mark.parametrize(
+    "grid, message",
+    [
+        ("tau_inv", "expected key=v1,v2"),
+        ("tau=1,2", "'tau' is not a scenario field"),
+        ("tau_inv=1,x", "is not a number"),
+        ("sigma_mu_inv=0.1,-1", "sigma_mu_inv"),
+    ],
+)
+def test_cli_grid_mistakes_name_the_field(tmp_path, capsys, grid, message):
+    from drake_aic.cli import main
+
+    assert main(["stability", "msd", "--grid", grid, "--out", str(tmp_path)]) == 2
+    assert message in capsys.readouterr().err
+
+
+def test_no_equilibrium_inside_the_action_limit_is_refused():
+    with pytest.raises(ValueError, match="action_limit"):
+        st.linearize(load_scenario("msd", ["action_limit=0.5"]))  # holding x = 1 m takes k·x = 1 N
