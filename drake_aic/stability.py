@@ -560,6 +560,15 @@ def plot_map(ax, xs, ys, rho, x_key, y_key):
     return mesh
 
 
+def colorbar(fig, mesh, ax):
+    """The map's colour bar, with plain tick labels (no offset)."""
+    from matplotlib.ticker import FuncFormatter
+
+    bar = fig.colorbar(mesh, ax=ax, extend="both", label="spectral radius ρ of one 1 ms step")
+    bar.ax.yaxis.set_major_formatter(FuncFormatter(lambda v, _: f"{v:.5g}"))
+    return bar
+
+
 def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
     """A heatmap of ρ over the first two grid axes for each combination of the others."""
     import matplotlib
@@ -577,7 +586,7 @@ def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
         xs, ys, rho = radius_grid(rows, x_key, y_key, fixed)
         fig, ax = plt.subplots(figsize=(6, 4.5))
         mesh = plot_map(ax, xs, ys, rho, x_key, y_key)
-        fig.colorbar(mesh, ax=ax, extend="both", label="spectral radius ρ (one 1 ms step)")
+        colorbar(fig, mesh, ax)
         suffix = "".join(f"_{k}={v:g}" for k, v in fixed.items())
         ax.set_title((title + " " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())).strip() or None, fontsize=9)
         fig.tight_layout()

@@ -173,3 +173,10 @@ def test_cli_grid_mistakes_name_the_field(tmp_path, capsys, grid, message):
 def test_no_equilibrium_inside_the_action_limit_is_refused():
     with pytest.raises(ValueError, match="action_limit"):
         st.linearize(load_scenario("msd", ["action_limit=0.5"]))  # holding x = 1 m takes k·x = 1 N
+
+
+def test_bench_stability_reports_its_figures():
+    r = st.bench_stability(workers=1, size=2)
+    assert r["panda_states"] == 91 and r["panda_moving_states"] == 49
+    assert r["map_points"] == 4 and r["map_wall_s"] > 0 and r["panda_linearization_s"] > 0
+    assert r["map_s_per_point"] == pytest.approx(r["map_wall_s"] / 4)

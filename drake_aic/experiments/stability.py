@@ -24,8 +24,8 @@ MSD_TAU_INV = np.geomspace(0.1, 10.0, SIZE)
 MSD_SIGMA_MU_INV = np.geomspace(0.02, 5.0, SIZE)
 MSD_KAPPA_MU = np.geomspace(1.0, 200.0, SIZE)
 MSD_KAPPA_A = np.geomspace(10.0, 5000.0, SIZE)
-MSD_PID_SIGMA_O_INV = np.linspace(0.005, 0.25, SIZE)  # τ⁻¹ = .inf: the PI limit
-MSD_PID_SIGMA_O_PRIME_INV = np.linspace(0.05, 2.0, SIZE)
+MSD_PID_SIGMA_O_INV = np.geomspace(0.005, 0.25, SIZE)  # τ⁻¹ = .inf: the PI limit
+MSD_PID_SIGMA_O_PRIME_INV = np.geomspace(0.05, 2.0, SIZE)
 PANDA_SIGMA_MU_INV = np.geomspace(0.02, 2.0, SIZE)
 PANDA_TAU_INV = np.geomspace(0.25, 8.0, SIZE)
 PANDA_SENSORY = np.geomspace(0.1, 20.0, 16)  # Σ_o⁻¹ and Σ_o'⁻¹ of the learning maps
@@ -53,7 +53,7 @@ def _map_figure(panels, path, suptitle):
     for ax, (rows, x_key, y_key, title, draw) in zip(axes[0], panels):
         xs, ys, rho = st.radius_grid(rows, x_key, y_key)
         mesh = st.plot_map(ax, xs, ys, rho, x_key, y_key)
-        fig.colorbar(mesh, ax=ax, extend="both", label="spectral radius ρ of one 1 ms step")
+        st.colorbar(fig, mesh, ax)
         draw(ax)
         ax.set_title(title, fontsize=9)
         if ax.get_legend_handles_labels()[0]:
@@ -128,9 +128,6 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
     cases = [(table, label, load_scenario("panda", ov)) for table, label, ov in panda_experiments._cases()]
     table_points = {label: st.linearize_scenario(s) for _, label, s in cases}
     numbers = _numbers(msd, msd_pid, panda, rows, along, table_points, learning_runs)
-    with open(os.path.join(out_dir, "stability_numbers.json"), "w") as f:
-        json.dump(json_safe(numbers), f, indent=2)
-        f.write("\n")
 
     # Figures.
     figures = {}
@@ -139,9 +136,9 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
     figures["msd"] = "msd_maps.png"
     _map_figure(
         [
-            (rows["msd_tau_sigma_mu"], "tau_inv", "sigma_mu_inv", "τ⁻¹ against Σ_μ⁻¹ (κ_μ = 20, κ_a = 500)",
+            (rows["msd_tau_sigma_mu"], "tau_inv", "sigma_mu_inv", f"τ⁻¹ against Σ_μ⁻¹ (κ_μ = {msd.kappa_mu[0]:g}, κ_a = {msd.kappa_a[0]:g})",
              lambda ax: (_points(ax, control, "o", "Fig. 3: τ⁻¹ cases"), _points(ax, raised, "s", "Fig. 4–5: Σ_μ⁻¹ cases"))),
-            (rows["msd_kappa"], "kappa_mu", "kappa_a", "κ_μ against κ_a (τ⁻¹ = 1, Σ_μ⁻¹ = 0.1)",
+            (rows["msd_kappa"], "kappa_mu", "kappa_a", f"κ_μ against κ_a (τ⁻¹ = {msd.tau_inv[0]:g}, Σ_μ⁻¹ = {msd.sigma_mu_inv[0]:g})",
              lambda ax: _points(ax, [(msd.kappa_mu[0], msd.kappa_a[0])], "o", "the paper's κ_μ, κ_a")),
         ],
         os.path.join(out_dir, figures["msd"]),
@@ -153,10 +150,11 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
         m, c, k, ka = msd.msd.mass, msd.msd.damping, msd.msd.stiffness, msd.kappa_a[0]
         po_p = MSD_PID_SIGMA_O_PRIME_INV
         ax.plot(c * (k + ka * po_p) / (m * ka), po_p, "--", color="gold", lw=2, label="Routh: c(k + κ_a Σ_o'⁻¹) = m κ_a Σ_o⁻¹")
-        _points(ax, [(0.02, msd.sigma_o_prime_inv[0])], "o", "docs/msd.md's PID-limit run (Σ_o⁻¹ = 0.02)")
+        pid_run = msd_experiments.PID_LIMIT_SETTINGS["sigma_o_inv"]
+        _points(ax, [(pid_run, msd.sigma_o_prime_inv[0])], "o", f"docs/msd.md's PID-limit run (Σ_o⁻¹ = {pid_run:g})")
 
     _map_figure(
-        [(rows["msd_pid_limit"], "sigma_o_inv", "sigma_o_prime_inv", "τ⁻¹ = ∞ (the PI limit), κ_a = 500", routh)],
+        [(rows["msd_pid_limit"], "sigma_o_inv", "sigma_o_prime_inv", f"τ⁻¹ = ∞ (the PI limit), κ_a = {msd.kappa_a[0]:g}", routh)],
         os.path.join(out_dir, figures["pid"]),
         "mass-spring-damper in the PID limit",
     )
@@ -166,7 +164,8 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
         marks[table].append((s.sigma_mu_inv[0], s.tau_inv[0]))
     _map_figure(
         [(rows["panda_sigma_mu_tau"], "sigma_mu_inv", "tau_inv", "Panda, tuned point; ρ: worst of the three pick-and-place goals",
-          lambda ax: (_points(ax, marks["I"], "o", "Table I: Σ_μ⁻¹ = 0.1, 0.3, 0.5"), _points(ax, marks["II"], "s", "Table II: τ⁻¹ = 2, 3")))],
+          lambda ax: (_points(ax, marks["I"], "o", "Table I: Σ_μ⁻¹ = " + ", ".join(f"{x:g}" for x, _ in marks["I"])),
+                      _points(ax, marks["II"], "s", "Table II: τ⁻¹ = " + ", ".join(f"{y:g}" for _, y in marks["II"]))))],
         os.path.join(out_dir, figures["panda"]),
         "Panda (drake_aic/scenarios/panda.yaml)",
     )
@@ -193,7 +192,11 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
     numbers["workers"] = workers
     rel = os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path)) or ".")
     numbers.update({f"fig_{k}": f"{rel}/{v}" for k, v in figures.items()})
-    numbers["out"] = rel
+    numbers["out"] = out_dir
+    numbers["rel"] = rel
+    with open(os.path.join(out_dir, "stability_numbers.json"), "w") as f:
+        json.dump(json_safe(numbers), f, indent=2)
+        f.write("\n")
     write_report(numbers, markdown_path)
 
 
@@ -217,7 +220,7 @@ def _plot_along(along, table_points, path):
     ax.set_xlabel("t (s)")
     ax.set_ylabel("ρ, learner frozen at its values at t")
     ax.set_title("Panda pick-and-place with updates: the loop's spectral radius along the run (worst goal)", fontsize=9)
-    ax.legend(fontsize=7)
+    ax.legend(fontsize=7, loc="center right")
     fig.tight_layout()
     fig.savefig(path, dpi=120)
     plt.close(fig)
@@ -232,8 +235,17 @@ def _numbers(msd, msd_pid, panda, rows, along, table_points, learning_runs) -> d
     """Every number the template names."""
     out = {}
     # msd, the paper's point and the raised Σ_μ⁻¹ cases
+    from drake_aic.experiments import msd as msd_experiments
+    from drake_aic.plants.torque_limiter import PANDA_TORQUE_RATE_LIMIT
+
     r = st.evaluate({}, msd)[0]
     out.update(msd_rho=r["spectral_radius"], msd_rate=_rate(r), msd_freq=r["slowest_frequency_hz"])
+    out.update(msd_states=r["num_states"], msd_moving=r["num_moving_states"], rate_limit=PANDA_TORQUE_RATE_LIMIT)
+    names = ("tau_inv", "sigma_mu_inv", "kappa_mu", "kappa_a", "sigma_o_inv", "sigma_o_prime_inv")
+    out["msd_point"] = ", ".join(f"{st.LABELS[k].split(' (')[0]} = {getattr(msd, k)[0]:g}" for k in names)
+    out["msd_sigma_o"], out["msd_action_limit"] = msd.sigma_o_inv[0], msd.action_limit[0]
+    out["pid_run_sigma_o"] = msd_experiments.PID_LIMIT_SETTINGS["sigma_o_inv"]
+    out["panda_point"] = ", ".join(f"{st.LABELS[k]} = {getattr(panda, k)[0]:g}" for k in ("sigma_mu_inv", "tau_inv"))
     out["msd_boundary_sigma_mu"] = st.boundary(msd, "sigma_mu_inv", 0.1, 5.0)
     out["msd_boundary_tau"] = st.boundary(msd, "tau_inv", 1.0, 10.0)
     for s_mu in (0.5, 1.0):
@@ -260,8 +272,9 @@ def _numbers(msd, msd_pid, panda, rows, along, table_points, learning_runs) -> d
     segment = float(np.min(np.diff(times)))
     out["segment"] = segment
     out["panda_pid_rho"] = st.linearize_scenario(st.replace_field(panda, "tau_inv", float("inf")))[1].spectral_radius
-    tuned = table_points["Σ_μ⁻¹ = 0.1 I"][1]
+    tuned = st.linearize_scenario(panda)[1]
     out.update(panda_rho=tuned.spectral_radius, panda_rate=tuned.slowest_mode().rate)
+    out.update(panda_states=len(tuned.x_eq), panda_moving=int(tuned.moving.sum()))
     slow = tuned.slowest_mode()
     out["panda_slow_freq"], out["panda_slow_joint"] = slow.frequency, slow.dominant_joint
     weak = tuned.least_damped_mode()
