@@ -120,9 +120,11 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
         rows[name] = [r for r, _ in results[i : i + len(jobs[name])]]
         i += len(jobs[name])
     along = [r for r, _ in results[i:]]
+    # The committed tables leave out the wall time of each point, so that they regenerate identically.
+    timeless = lambda table: [{k: v for k, v in r.items() if k != "seconds"} for r in table]  # noqa: E731
     for name in maps:
-        st.write_table(rows[name], out_dir, f"stability_{name}")
-    st.write_table(along, out_dir, "stability_panda_along_runs")
+        st.write_table(timeless(rows[name]), out_dir, f"stability_{name}")
+    st.write_table(timeless(along), out_dir, "stability_panda_along_runs")
 
     # The Tables I–II cases, as experiments/panda.py builds them.
     cases = [(table, label, load_scenario("panda", ov)) for table, label, ov in panda_experiments._cases()]
