@@ -25,6 +25,11 @@ clips and the torque limiter's rate limit (|Δτ| ≤ 1000 N·m/s · h) are smoo
 there and do not appear in A. A loop the map calls unstable grows until a limit acts;
 what happens then (a limit cycle against the torque limits) is outside this analysis.
 
+Contact. The equilibrium must be contact-free (checked in float: no penetrating pair);
+there the contact forces and their first derivatives are zero, so the AutoDiffXd context
+filters every collision pair (Drake's penetration queries do not support AutoDiffXd for
+mesh shapes); the finite-difference test of one float step, with contact on, checks it.
+
 States that do not move. Some states are copied unchanged by every step whatever the
 perturbation: the frozen learner's Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹ and the step counters (the
 controller's clip counts, the limiter's limit counts). Their rows of A are exact unit
@@ -59,7 +64,8 @@ import time
 from dataclasses import dataclass
 
 import numpy as np
-from pydrake.autodiffutils import ExtractGradient, InitializeAutoDiff
+from pydrake.autodiffutils import AutoDiffXd, ExtractGradient, InitializeAutoDiff
+from pydrake.geometry import CollisionFilterDeclaration, GeometrySet, SceneGraph_
 from pydrake.multibody.tree import MultibodyForces
 
 from drake_aic.config import Scenario, validate
@@ -157,6 +163,33 @@ def equilibrium_context(aic: AicDiagram, goal=None):
         )
     controller_context.SetDiscreteState(0, a_eq)
     return context
+
+
+def _check_no_contact(aic: AicDiagram, context) -> None:
+    """Raises ValueError when a collision pair penetrates at the equilibrium."""
+    plant = aic.plant_ports.plant
+    plant_context = plant.GetMyContextFromRoot(context)
+    port = plant.get_geometry_query_input_port()
+    if not port.HasValue(plant_context):
+        return
+    pairs = port.Eval(plant_context).ComputePointPairPenetration()
+    if pairs:
+        raise ValueError(
+            f"target: the plant is in contact at the goal ({len(pairs)} penetrating pairs); "
+            "the linearization needs a contact-free equilibrium"
+        )
+
+
+def _filter_all_collisions(diagram_ad, context_ad) -> None:
+    """Filters every collision pair in the AutoDiffXd context: contact has no first-order
+    effect at a contact-free equilibrium (checked in float by :func:`_check_no_contact`),
+    and Drake's penetration queries do not support AutoDiffXd for mesh (Convex) shapes."""
+    for system in diagram_ad.GetSystems():
+        if isinstance(system, SceneGraph_[AutoDiffXd]):
+            ids = system.model_inspector().GetAllGeometryIds()
+            if ids:
+                manager = system.collision_filter_manager(system.GetMyMutableContextFromRoot(context_ad))
+                manager.Apply(CollisionFilterDeclaration().ExcludeWithin(GeometrySet(ids)))
 
 
 def stacked_discrete_state(context) -> np.ndarray:
@@ -287,7 +320,9 @@ def linearize_goals(scenario: Scenario, goals: dict) -> dict:
     for name, goal in goals.items():
         context = equilibrium_context(aic, None if goal is None else goal)
         x_eq = stacked_discrete_state(context)
+        _check_no_contact(aic, context)
         context_ad.SetTimeStateAndParametersFrom(context)
+        _filter_all_collisions(diagram_ad, context_ad)
         set_stacked_discrete_state(context_ad, InitializeAutoDiff(x_eq).ravel())
         x_next = step(diagram_ad, context_ad)
         A = ExtractGradient(x_next)
