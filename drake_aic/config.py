@@ -41,6 +41,25 @@ class MassSpringDamper:
     damping: float = 0.1
 
 
+FAULT_KINDS = ("nan", "dropout", "stuck", "outlier", "bias", "drift", "noise_burst")
+FAULT_CHANNELS = ("position", "velocity")
+FAULT_RESPONSES = ("none", "exclude", "safe_stop")
+
+
+@dataclass
+class SensorFault:
+    """One injected sensor fault (see :mod:`drake_aic.sensor_faults` for each kind's formula)."""
+
+    kind: str = "bias"  # nan | dropout | stuck | outlier | bias | drift | noise_burst
+    channel: str = "position"  # position (o) | velocity (o')
+    joints: List[int] = _list(1)  # joint numbers, 1..n
+    start: float = 0.0  # s, a multiple of time_step
+    duration: float = math.inf  # s, a multiple of time_step; .inf = to the end of the run
+    # bias: offset; drift: rate (per s); outlier: spike size; noise_burst: std; dropout:
+    # probability that a sample is lost (0 < p <= 1); nan and stuck: unused, must be 0.
+    magnitude: float = 0.0
+
+
 @dataclass
 class Scenario:
     """One experiment. Per-joint fields are lists (length 1 = same on every joint)."""
@@ -90,6 +109,16 @@ class Scenario:
     payload_mass: float = 0.0  # kg, panda only
     msd: MassSpringDamper = field(default_factory=MassSpringDamper)
 
+    # Sensor faults (issue 8), added after the original fields. With no faults, no
+    # fault_response and fault_monitor false, the diagram is exactly the fault-free one.
+    faults: List[SensorFault] = field(default_factory=list)  # injected between sensor and controller
+    fault_response: str = "none"  # none | exclude (gate the channel's precision) | safe_stop (aic only)
+    fault_monitor: bool = False  # add the FaultMonitor without faults (e.g. to count false alarms)
+    fault_window: float = 0.05  # s, time constant of the residual's exponential window
+    fault_threshold: List[float] = _list(0.01, 0.05)  # residual thresholds: [position, velocity]
+    fault_arm_time: float = 1.0  # s before the monitor flags a residual (the initial belief's transient)
+    safe_stop_damping: List[float] = _list(5.0)  # Ns/m or Nms/rad, joint damping while held
+
     # ------------------------------------------------------------------
     @property
     def num_joints(self) -> int:
@@ -103,6 +132,11 @@ class Scenario:
     def log_every(self) -> int:
         """Control steps between logged samples (1 = every step)."""
         return 1 if self.log_period == 0 else int(round(self.log_period / self.time_step))
+
+    @property
+    def has_fault_layer(self) -> bool:
+        """Whether the diagram gets the SensorFaults block (and, with aic, the FaultMonitor)."""
+        return bool(self.faults) or self.fault_response != "none" or self.fault_monitor
 
     @property
     def pid_joints(self) -> np.ndarray:
@@ -137,7 +171,7 @@ class Scenario:
 _PER_JOINT = [
     f.name
     for f in dataclasses.fields(Scenario)
-    if f.name not in ("learn",) and ("List" in str(f.type) or "list" in str(f.type))
+    if f.name not in ("learn", "faults", "fault_threshold") and ("List" in str(f.type) or "list" in str(f.type))
 ]
 
 
@@ -256,7 +290,54 @@ def validate(s: Scenario) -> Scenario:
     for name in ("mass", "stiffness", "damping"):
         bound = (lambda v: finite(v) & (v > 0)) if name == "mass" else (lambda v: finite(v) & (v >= 0))
         _check(f"msd.{name}", getattr(s.msd, name), bound, "0 < mass < inf; 0 <= stiffness, damping < inf")
+    _validate_faults(s)
     return s
+
+
+def _validate_faults(s: Scenario) -> None:
+    """The sensor-fault fields: each fault's kind, channel, joints, timing and magnitude."""
+    if s.fault_response not in FAULT_RESPONSES:
+        raise ValueError(f"fault_response: '{s.fault_response}' is unknown; allowed: {list(FAULT_RESPONSES)}")
+    if s.fault_response != "none" and s.controller != "aic":
+        raise ValueError(
+            f"fault_response: '{s.fault_response}' needs controller: aic (the monitor reads the "
+            f"estimator's prediction errors); allowed with controller: {s.controller}: none"
+        )
+    finite = np.isfinite
+    _check("fault_window", s.fault_window, lambda v: finite(v) & (v >= s.time_step), f"time_step ({s.time_step}) <= fault_window < inf s")
+    if len(s.fault_threshold) != 2:
+        raise ValueError(f"fault_threshold: expected 2 values [position, velocity], got {len(s.fault_threshold)}")
+    _check("fault_threshold", s.fault_threshold, lambda v: finite(v) & (v > 0), "0 < threshold < inf, [position, velocity]")
+    _check("fault_arm_time", s.fault_arm_time, lambda v: finite(v) & (v >= 0), "0 <= fault_arm_time < inf s")
+    _check("safe_stop_damping", s.safe_stop_damping, lambda v: finite(v) & (v >= 0), "0 <= damping < inf")
+    n = s.num_joints
+    for i, f in enumerate(s.faults):
+        name = f"faults[{i}]"
+        if f.kind not in FAULT_KINDS:
+            raise ValueError(f"{name}.kind: '{f.kind}' is unknown; allowed: {list(FAULT_KINDS)}")
+        if f.channel not in FAULT_CHANNELS:
+            raise ValueError(f"{name}.channel: '{f.channel}' is unknown; allowed: {list(FAULT_CHANNELS)}")
+        if not f.joints or any(j < 1 or j > n for j in f.joints) or len(set(f.joints)) != len(f.joints):
+            raise ValueError(f"{name}.joints: {list(f.joints)} is out of range; allowed: distinct joint numbers 1..{n}")
+        on_grid = f"a whole multiple of time_step ({s.time_step} s)"
+        steps = f.start / s.time_step
+        if not (finite(f.start) and 0 <= f.start < s.duration and abs(steps - round(steps)) <= 1e-6):
+            raise ValueError(f"{name}.start: {f.start} is out of range; allowed: 0 <= start < duration ({s.duration} s), {on_grid}")
+        steps = f.duration / s.time_step
+        if not (f.duration == math.inf or (finite(f.duration) and steps >= 1 - 1e-9 and abs(steps - round(steps)) <= 1e-6)):
+            raise ValueError(f"{name}.duration: {f.duration} is out of range; allowed: .inf or {on_grid}, at least one step")
+        m = f.magnitude
+        allowed = {
+            "nan": (m == 0, "0 (unused for nan)"),
+            "stuck": (m == 0, "0 (unused for stuck: the reading freezes at its value at start)"),
+            "dropout": (0 < m <= 1, "0 < magnitude <= 1 (the probability that a sample is lost)"),
+            "outlier": (finite(m) and m != 0, "a finite, non-zero spike size"),
+            "bias": (finite(m) and m != 0, "a finite, non-zero offset"),
+            "drift": (finite(m) and m != 0, "a finite, non-zero rate (per s)"),
+            "noise_burst": (finite(m) and m > 0, "0 < magnitude < inf (the burst's std)"),
+        }[f.kind]
+        if not allowed[0]:
+            raise ValueError(f"{name}.magnitude: {m} is out of range for kind {f.kind}; allowed: {allowed[1]}")
 
 
 # ----------------------------------------------------------------------
@@ -319,7 +400,9 @@ def _typed_load_error(data: dict, error: Exception) -> str:
             f = next((f for f in dataclasses.fields(Scenario) if f.name == key), None)
             names = {"typing.List[float]": "a number or a list of numbers", "typing.List[str]": "a list of names",
                      "<class 'float'>": "a number", "<class 'int'>": "an integer", "<class 'bool'>": "true or false",
-                     "<class 'str'>": "a name"}
+                     "<class 'str'>": "a name",
+                     "typing.List[drake_aic.config.SensorFault]": "a list of mappings with keys kind, channel, "
+                     "joints, start, duration, magnitude"}
             if f is None:
                 expected = f"one of the fields {[f.name for f in dataclasses.fields(Scenario)]}"
             else:

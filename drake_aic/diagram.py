@@ -40,8 +40,11 @@ from drake_aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.controller import ActiveInferenceController
 from drake_aic.estimator import FreeEnergyEstimator
+from drake_aic.fault_monitor import FaultMonitor
 from drake_aic.learner import HyperparameterLearner
 from drake_aic.plants import PlantPorts
+from drake_aic.safe_stop import SafeHold
+from drake_aic.sensor_faults import SensorFaults
 from drake_aic.targets import add_target_source
 
 
@@ -122,8 +125,44 @@ def add_plant(builder, scenario: Scenario) -> PlantPorts:
     return add_panda(builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass)
 
 
-def add_active_inference(builder, scenario: Scenario, observation, target):
-    """Adds ``estimator``, ``controller`` and ``learner`` and wires them to each other."""
+def add_sensor_faults(builder, observation, scenario: Scenario):
+    """Adds ``sensor_faults`` (:class:`SensorFaults`) after the sensor; returns the block."""
+    s = scenario
+    block = builder.AddNamedSystem(
+        "sensor_faults",
+        SensorFaults(
+            s.faults,
+            num_joints=s.num_joints,
+            time_step=s.time_step,
+            num_steps=s.num_steps,
+            initial_observation=np.concatenate([s.per_joint("initial_position"), s.per_joint("initial_velocity")]),
+            seed=s.seed,
+        ),
+    )
+    builder.Connect(observation, block.get_input_port())
+    return block
+
+
+def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_rejected):
+    """Adds ``fault_monitor`` (:class:`FaultMonitor`) on the estimator's prediction errors."""
+    s = scenario
+    monitor = builder.AddNamedSystem(
+        "fault_monitor",
+        FaultMonitor(s.num_joints, s.time_step, s.fault_window, s.fault_threshold, s.fault_response, s.fault_arm_time),
+    )
+    builder.Connect(estimator.GetOutputPort("prediction_errors"), monitor.GetInputPort("prediction_errors"))
+    builder.Connect(precision, monitor.GetInputPort("sensory_precision"))
+    builder.Connect(sample_rejected, monitor.GetInputPort("sample_rejected"))
+    return monitor
+
+
+def add_active_inference(builder, scenario: Scenario, observation, target, sample_rejected=None):
+    """Adds ``estimator``, ``controller`` and ``learner`` and wires them to each other.
+
+    With ``sample_rejected`` (the SensorFaults mask) it also adds ``fault_monitor``;
+    with ``fault_response: exclude`` the estimator and the controller then read the
+    monitor's gated precision instead of the learner's. Returns the blocks and the
+    monitor (None without one)."""
     s, n = scenario, scenario.num_joints
     q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
     mu0 = s.per_joint("initial_mu") if s.initial_mu else q0
@@ -173,13 +212,19 @@ def add_active_inference(builder, scenario: Scenario, observation, target):
         connect(observation, block.GetInputPort("observation"))
     connect(target, estimator.GetInputPort("target"))
     connect(target, learner.GetInputPort("target"))
-    connect(learner.GetOutputPort("sensory_precision"), estimator.GetInputPort("sensory_precision"))
-    connect(learner.GetOutputPort("sensory_precision"), controller.GetInputPort("sensory_precision"))
+    precision = learner.GetOutputPort("sensory_precision")
+    monitor = None
+    if sample_rejected is not None:
+        monitor = add_fault_monitor(builder, s, estimator, precision, sample_rejected)
+        if s.fault_response == "exclude":
+            precision = monitor.GetOutputPort("sensory_precision")
+    connect(precision, estimator.GetInputPort("sensory_precision"))
+    connect(precision, controller.GetInputPort("sensory_precision"))
     connect(learner.GetOutputPort("tau_inverse"), estimator.GetInputPort("tau_inverse"))
     connect(estimator.GetOutputPort("belief"), controller.GetInputPort("belief"))
     connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
     connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
-    return estimator, controller, learner
+    return estimator, controller, learner, monitor
 
 
 def drake_pid_gains(scenario: Scenario):
@@ -242,10 +287,32 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     observation = add_sensor(builder, plant_ports.state, s)
     target = add_target_source(builder, s)
     signals = {"state": plant_ports.state, "observation": observation, "target": target}
+    rejected = None
+    if s.has_fault_layer:
+        faults = add_sensor_faults(builder, observation, s)
+        observation = signals["observation"] = faults.GetOutputPort("observation")
+        rejected = faults.GetOutputPort("sample_rejected")
+        signals.update(fault_active=faults.GetOutputPort("fault_active"), sample_rejected=rejected)
 
     if s.controller == "aic":
-        estimator, controller, learner = add_active_inference(builder, s, observation, target)
+        estimator, controller, learner, monitor = add_active_inference(builder, s, observation, target, rejected)
         actuation = controller.GetOutputPort("actuation")
+        if monitor is not None:
+            signals.update(
+                fault_residuals=monitor.GetOutputPort("residuals"),
+                sensor_health=monitor.GetOutputPort("sensor_health"),
+                fault_detections=monitor.GetOutputPort("detections"),
+            )
+            if s.fault_response == "exclude":
+                signals["applied_precision"] = monitor.GetOutputPort("sensory_precision")
+        if s.fault_response == "safe_stop":
+            hold = builder.AddNamedSystem("safe_stop", SafeHold(s.num_joints, s.per_joint("safe_stop_damping")))
+            builder.Connect(actuation, hold.GetInputPort("command"))
+            builder.Connect(observation, hold.GetInputPort("observation"))
+            builder.Connect(monitor.GetOutputPort("stop_requested"), hold.GetInputPort("stop_requested"))
+            builder.Connect(monitor.GetOutputPort("sensor_health"), hold.GetInputPort("sensor_health"))
+            actuation = hold.GetOutputPort("actuation")
+            signals["stop_requested"] = monitor.GetOutputPort("stop_requested")
         signals.update(
             belief=estimator.GetOutputPort("belief"),
             prediction_errors=estimator.GetOutputPort("prediction_errors"),

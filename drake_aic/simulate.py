@@ -14,10 +14,13 @@ from dataclasses import dataclass
 
 import numpy as np
 from pydrake.systems.analysis import Simulator
+from pydrake.systems.framework import EventStatus
 
 from drake_aic import metrics
 from drake_aic.config import Scenario
 from drake_aic.diagram import build_diagram
+from drake_aic.fault_monitor import fault_summary
+from drake_aic.safe_stop import SAFE_STOP_HOLD
 
 
 @dataclass
@@ -72,6 +75,17 @@ def summarize(scenario: Scenario, data: dict) -> dict:
             summary["effort_limited_steps"] = counts[:n].astype(int).tolist()
             summary["rate_limited_steps"] = counts[n:].astype(int).tolist()
     summary["torque_finite"] = bool(np.all(np.isfinite(data["actuation"])))
+    if "sensor_health" in data:
+        summary["faults"] = fault_summary(
+            data["t"], data["fault_active"], data["sensor_health"], grace=scenario.fault_window
+        )
+    if "stop_requested" in data and np.any(data["stop_requested"][0] > 0.5):
+        t_stop = float(data["t"][np.argmax(data["stop_requested"][0] > 0.5)])
+        summary["status"] = "fault_stopped"
+        summary["message"] = (
+            f"sensor fault detected; arm held (joint damping, plus gravity compensation on the Panda) "
+            f"from t = {t_stop:.3f} s, run ended {SAFE_STOP_HOLD} s later"
+        )
     summary["config"] = scenario.resolved()
     return summary
 
@@ -85,10 +99,27 @@ def simulate(scenario: Scenario) -> Run:
     for logger in aic.loggers.values():
         logger.FindMutableLog(context).Reserve(samples)
     simulator = Simulator(aic.diagram, context)
+    if scenario.fault_response == "safe_stop":
+        simulator.set_monitor(_safe_stop_monitor(aic))
     simulator.Initialize()
     simulator.AdvanceTo(scenario.num_steps * scenario.time_step)
     data = collect(aic, context)
     return Run(scenario=scenario, data=data, summary=summarize(scenario, data))
+
+
+def _safe_stop_monitor(aic):
+    """A Simulator monitor that ends the run SAFE_STOP_HOLD seconds after a safe stop."""
+    monitor = aic.system("fault_monitor")
+    stopped_at = []
+
+    def check(root_context):
+        if not stopped_at and monitor.get_stop_requested(monitor.GetMyContextFromRoot(root_context)):
+            stopped_at.append(root_context.get_time())
+        if stopped_at and root_context.get_time() >= stopped_at[0] + SAFE_STOP_HOLD - 1e-9:
+            return EventStatus.ReachedTermination(monitor, "safe stop after a sensor fault")
+        return EventStatus.Succeeded()
+
+    return check
 
 
 def _simulate_keeping(scenario: Scenario, keep) -> Run:

@@ -1,0 +1,55 @@
+"""The safe stop of ``fault_response: safe_stop``: hold the arm with joint damping."""
+
+import numpy as np
+from pydrake.systems.framework import LeafSystem
+
+SAFE_STOP_HOLD = 1.0  # s the arm is held after a safe stop before simulate() ends the run
+
+
+class SafeHold(LeafSystem):
+    """Passes the controller's torque until a stop is requested, then holds the arm.
+
+    .. pydrake_system::
+
+        name: safe_stop
+        input_ports:
+        - command
+        - observation
+        - stop_requested
+        - sensor_health
+        output_ports:
+        - actuation
+
+    Ports (n joints): ``command`` = the controller's torque (n), ``observation`` =
+    [o; o'] as the blocks receive it (2n), ``stop_requested`` (1) and
+    ``sensor_health`` (2n) from the FaultMonitor. ``actuation`` = ``command`` while
+    ``stop_requested`` is 0, else joint damping τ = −D o' on the joints whose
+    velocity channel is healthy and 0 on the others (a flagged velocity reading is
+    not trusted). On the Panda the gravity compensation is added after this block
+    (``torque_sum``), so the held arm gets gravity compensation plus damping; the
+    mass-spring-damper has no gravity along its joint. No state; float only.
+
+    Args:
+        num_joints: n.
+        damping: D (n or scalar), Ns/m or Nms/rad.
+    """
+
+    def __init__(self, num_joints, damping):
+        super().__init__()
+        n = int(num_joints)
+        self._n = n
+        self._damping = np.broadcast_to(np.asarray(damping, float), (n,)).copy()
+        self._command = self.DeclareVectorInputPort("command", n)
+        self._observation = self.DeclareVectorInputPort("observation", 2 * n)
+        self._stop = self.DeclareVectorInputPort("stop_requested", 1)
+        self._health = self.DeclareVectorInputPort("sensor_health", 2 * n)
+        self.DeclareVectorOutputPort("actuation", n, self._calc)
+
+    def _calc(self, context, output):
+        if self._stop.Eval(context)[0] < 0.5:
+            output.SetFromVector(self._command.Eval(context))
+            return
+        n = self._n
+        velocity = self._observation.Eval(context)[n:]
+        healthy = self._health.Eval(context)[n:] > 0.5
+        output.SetFromVector(np.where(healthy, -self._damping * velocity, 0.0))
