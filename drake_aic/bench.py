@@ -833,6 +833,10 @@ def report_markdown(r: dict, figure: str) -> str:
               "variant alike."]
     parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
     parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
+    if "soak" in r:  # the soak of drake_aic/soak.py; its figure sits beside growth.png
+        from drake_aic.soak import soak_markdown
+
+        parts.append(soak_markdown(r["soak"], os.path.join(os.path.dirname(figure), "soak.png")))
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
@@ -867,6 +871,10 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     report = report or os.path.join(out_dir, "benchmarks.md")
     start = time.perf_counter()
     r = {"command": command, **measure(QUICK if quick else FULL, quick)}
+    from drake_aic.soak import soak
+
+    print("bench: soak ...", file=sys.stderr, flush=True)
+    r["soak"] = soak(out_dir, minutes=0.5 if quick else 10.0)
     r["bench_wall_s"] = time.perf_counter() - start
     os.makedirs(out_dir, exist_ok=True)
     os.makedirs(os.path.dirname(os.path.abspath(report)), exist_ok=True)

@@ -42,6 +42,13 @@ def cmd_diagram(args):
 
 
 def cmd_reproduce(args):
+    if args.plant == "faults":
+        from drake_aic.experiments.faults import reproduce as reproduce_faults
+
+        markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "faults.md")
+        reproduce_faults(args.out, markdown)
+        print(f"wrote figures into {args.out} and {markdown}")
+        return
     markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md" if args.plant == "msd" else "results.md")
     if args.plant == "msd":
         from drake_aic.experiments.msd import reproduce
@@ -109,9 +116,9 @@ def build_parser():
     p.add_argument("--max-depth", type=int, default=1, help="subdiagram depth to expand (default 1)")
     p.set_defaults(func=cmd_diagram)
 
-    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd) or tables (panda)")
-    p.add_argument("plant", choices=list(PLANTS))
-    p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md)")
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda) or the fault study (faults)")
+    p.add_argument("plant", choices=list(PLANTS) + ["faults"])
+    p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md / faults.md)")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")

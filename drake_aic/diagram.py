@@ -16,6 +16,14 @@ Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
 with ``controller: none`` there is no controller at all and the plant gets zero
 torque (for the Panda: gravity compensation only), the reference for what the
 plant alone costs.
+
+Sensor faults (only when the scenario has ``faults``, a ``fault_response`` or
+``fault_monitor: true``; otherwise none of these blocks exists): ``sensor_faults``
+between the sensor and every block that reads the observation (PID included);
+with the AIC, ``fault_monitor`` on the estimator's ``prediction_errors`` and the
+learner's precision (with ``fault_response: exclude`` its gated precision feeds
+the estimator and the controller instead), and with ``safe_stop`` a ``safe_stop``
+block between the controller and the plant.
 """
 
 from dataclasses import dataclass, field

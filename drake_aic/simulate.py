@@ -125,7 +125,7 @@ def _safe_stop_monitor(aic):
 def _simulate_keeping(scenario: Scenario, keep) -> Run:
     run = simulate(scenario)
     if keep is not None:
-        run.data = {name: run.data[name] for name in keep}
+        run.data = {name: run.data[name] for name in keep if name in run.data}
     return run
 
 
@@ -136,7 +136,8 @@ def simulate_many(scenarios, max_workers: int | None = None, *, keep=None) -> li
     worker process ('spawn' start, one Drake per process), so the first runs start at
     once instead of waiting for workers to import Drake. Each lane takes the next
     scenario as soon as it finishes one; results come back in the order given.
-    ``keep`` names the arrays each Run brings back (default: all of them); a sweep that
+    ``keep`` names the arrays each Run brings back (default: all of them; names a run
+    did not log are skipped); a sweep that
     needs only some of them saves moving every log between processes. Summaries are
     always complete.
     """

@@ -1,0 +1,238 @@
+"""The sensor-fault study: docs/faults.md and its figures.
+
+``drake-aic reproduce faults --out docs/faults`` injects each fault kind on one
+position sensor of the msd (step task) and of the Panda (the first 10 s of the
+pick-and-place, the fault spanning the 6 s target switch), runs the AIC with each
+``fault_response`` and Drake's PidController beside it, and counts the monitor's
+false alarms over 20 fault-free seeds. Numbers come from the runs; the prose is the
+template ``templates/faults.md``.
+"""
+
+import dataclasses
+import os
+import string
+from importlib import resources
+
+import matplotlib
+
+matplotlib.use("Agg")
+import matplotlib.pyplot as plt  # noqa: E402
+import numpy as np  # noqa: E402
+
+from drake_aic.config import FAULT_KINDS, SensorFault, load_scenario  # noqa: E402
+from drake_aic.simulate import simulate_many  # noqa: E402
+
+RESPONSES = ("none", "exclude", "safe_stop")
+SEEDS = range(20)
+RECOVERY_BAND = 0.01  # m or rad: recovered once q stays this close to the fault-free run
+# Per plant: run length, fault window, faulted joint, magnitudes, PID baseline settings.
+PLANTS = {
+    "msd": dict(
+        duration=10.0,
+        start=4.0,
+        length=2.0,
+        joint=1,
+        magnitude=dict(nan=0.0, dropout=0.5, stuck=0.0, outlier=0.5, bias=0.2, drift=0.2, noise_burst=0.2),
+        # The AIC's equivalent PI gains make this loop unstable (docs/msd.md); a damped PD
+        # instead (an integral would start from the AIC's first command and unwind slowly).
+        pid=dict(controller="pd", kp=[100.0], kd=[20.0]),
+        baseline="Drake's PidController as a PD (kp = 100, kd = 20)",
+    ),
+    "panda": dict(
+        duration=10.0,
+        start=5.0,
+        length=2.0,
+        joint=2,
+        magnitude=dict(nan=0.0, dropout=0.5, stuck=0.0, outlier=0.5, bias=0.2, drift=0.2, noise_burst=0.2),
+        pid=dict(controller="pid"),  # the AIC's equivalent gains, as in docs/results.md
+        baseline="Drake's PidController with the AIC's equivalent PI gains (as in docs/results.md)",
+    ),
+}
+KEEP = ("t", "q", "target", "fault_residuals")
+
+
+def _base(plant, **changes):
+    p = PLANTS[plant]
+    return load_scenario(plant, duration=p["duration"], **changes)
+
+
+def _fault(plant, kind):
+    p = PLANTS[plant]
+    fault = SensorFault(kind, "position", [p["joint"]], p["start"], p["length"], p["magnitude"][kind])
+    return dataclasses.asdict(fault)
+
+
+def cases(plant):
+    """(label, scenario) of every run of one plant, in a fixed order."""
+    p = PLANTS[plant]
+    out = [("nominal aic", _base(plant, fault_monitor=True)), ("nominal pid", _base(plant, **p["pid"]))]
+    for kind in FAULT_KINDS:
+        for response in RESPONSES:
+            out.append((f"{kind} {response}", _base(plant, faults=[_fault(plant, kind)], fault_response=response)))
+        out.append((f"{kind} pid", _base(plant, faults=[_fault(plant, kind)], **p["pid"])))
+    for seed in SEEDS:
+        if seed:
+            out.append((f"seed {seed}", _base(plant, fault_monitor=True, seed=seed)))
+    return out
+
+
+def _deviation(run, nominal, joint):
+    n = run.data["t"].size
+    return np.abs(run.data["q"][joint - 1] - nominal.data["q"][joint - 1, :n])
+
+
+def _metrics(plant, run, nominal):
+    """Peak deviation from the fault-free run, recovery time, detection, false alarms."""
+    p = PLANTS[plant]
+    t, dev = run.data["t"], _deviation(run, nominal, p["joint"])
+    after = t >= p["start"]
+    end = p["start"] + p["length"]
+    stopped = run.summary.get("status") == "fault_stopped"
+    outside = np.flatnonzero(dev > RECOVERY_BAND)
+    if stopped:
+        recovery = "held"
+    elif len(outside) == 0 or t[outside[-1]] < end:
+        recovery = "0"
+    elif outside[-1] == len(t) - 1:
+        recovery = "not in run"
+    else:
+        recovery = f"{t[outside[-1] + 1] - end:.2f}"
+    f = run.summary.get("faults")
+    if f is None:
+        detection, alarms = "no monitor", "—"
+    elif f["detected"]:
+        detection, alarms = f"{1000 * f['detection_delay_max']:.0f}", str(f["false_alarms"])
+    else:
+        detection, alarms = "missed", str(f["false_alarms"])
+    return dict(
+        peak=float(dev[after].max()),
+        recovery=recovery,
+        detection=detection,
+        alarms=alarms,
+        stopped=stopped,
+        finite=run.summary["torque_finite"],
+    )
+
+
+def _table(plant, runs):
+    unit = "m" if plant == "msd" else "rad"
+    rows = [
+        f"| fault | response | peak deviation ({unit}) | recovery after the fault (s) | detection delay (ms) | false alarms | finite torque |",
+        "|---|---|---|---|---|---|---|",
+    ]
+    for kind in FAULT_KINDS:
+        for response in RESPONSES + ("pid",):
+            nominal = runs["nominal pid" if response == "pid" else "nominal aic"]
+            m = _metrics(plant, runs[f"{kind} {response}"], nominal)
+            label = "Drake PID" if response == "pid" else response
+            rows.append(
+                f"| {kind} | {label} | {m['peak']:.3f} | {m['recovery']} | {m['detection']} | {m['alarms']} | "
+                f"{'yes' if m['finite'] else 'NO'} |"
+            )
+    return "\n".join(rows)
+
+
+def _false_alarms(plant, runs):
+    """(false alarms, runs with any, worst residual / threshold per channel) over the fault-free seeds."""
+    seeds = [runs["nominal aic"]] + [runs[f"seed {s}"] for s in SEEDS if s]
+    scenario = seeds[0].scenario
+    n = scenario.num_joints
+    threshold = np.repeat(scenario.fault_threshold, n)
+    alarms = [r.summary["faults"]["false_alarms"] for r in seeds]
+    armed = seeds[0].data["t"] >= scenario.fault_arm_time
+    ratio = np.max([np.max(r.data["fault_residuals"][:, armed] / threshold[:, None], axis=1) for r in seeds], axis=0)
+    return sum(alarms), sum(a > 0 for a in alarms), float(ratio[:n].max()), float(ratio[n:].max())
+
+
+def plot_plant(plant, runs, path):
+    p = PLANTS[plant]
+    j = p["joint"] - 1
+    fig, axes = plt.subplots(len(FAULT_KINDS), 1, figsize=(8, 2.0 * len(FAULT_KINDS)), sharex=True)
+    styles = {"none": "tab:blue", "exclude": "tab:green", "safe_stop": "tab:red", "pid": "tab:gray"}
+    nominal = runs["nominal aic"]
+    for ax, kind in zip(axes, FAULT_KINDS):
+        ax.axvspan(p["start"], p["start"] + p["length"], color="tab:orange", alpha=0.15, lw=0)
+        ax.plot(nominal.data["t"], nominal.data["target"][j], "k--", lw=1, label="target")
+        ax.plot(nominal.data["t"], nominal.data["q"][j], color="k", lw=0.8, alpha=0.5, label="aic, no fault")
+        for response, color in styles.items():
+            run = runs[f"{kind} {response}"]
+            label = "Drake PID" if response == "pid" else f"aic, {response}"
+            ax.plot(run.data["t"], run.data["q"][j], color=color, lw=1.1, label=label)
+        ax.set_ylabel(f"q{p['joint']}")
+        ax.set_title(f"{kind} on the joint-{p['joint']} position sensor", fontsize=9)
+        ax.grid(alpha=0.3)
+        low, high = np.min(nominal.data["q"][j]), np.max(nominal.data["q"][j])
+        pad = max(0.5, high - low)
+        ax.set_ylim(low - pad, high + pad)
+    axes[0].legend(fontsize=7, ncol=3, loc="upper right")
+    axes[-1].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def plot_residuals(plant, runs, path):
+    p = PLANTS[plant]
+    j = p["joint"] - 1
+    scenario = runs["nominal aic"].scenario
+    fig, ax = plt.subplots(figsize=(8, 3))
+    for kind in FAULT_KINDS:
+        run = runs[f"{kind} none"]
+        ax.semilogy(run.data["t"], np.maximum(run.data["fault_residuals"][j], 1e-9), lw=1, label=kind)
+    clean = runs["nominal aic"]
+    ax.semilogy(clean.data["t"], np.maximum(clean.data["fault_residuals"][j], 1e-9), "k", lw=1, label="no fault")
+    ax.axhline(scenario.fault_threshold[0], color="r", ls="--", lw=1, label="threshold")
+    ax.axvline(scenario.fault_arm_time, color="gray", ls=":", lw=1)
+    ax.axvspan(p["start"], p["start"] + p["length"], color="tab:orange", alpha=0.15, lw=0)
+    ax.set_ylim(1e-7, 10)
+    ax.set_xlabel("time (s)")
+    ax.set_ylabel(f"position residual r (joint {p['joint']})")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=7, ncol=4)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
+    os.makedirs(out_dir, exist_ok=True)
+    values = {}
+    for plant in PLANTS:
+        labelled = cases(plant)
+        results = simulate_many([s for _, s in labelled], max_workers=workers, keep=KEEP)
+        runs = {label: run for (label, _), run in zip(labelled, results)}
+        plot_plant(plant, runs, os.path.join(out_dir, f"{plant}_faults.png"))
+        plot_residuals(plant, runs, os.path.join(out_dir, f"{plant}_residuals.png"))
+        total, affected, pos, vel = _false_alarms(plant, runs)
+        scenario = runs["nominal aic"].scenario
+        p = PLANTS[plant]
+        values.update(
+            {
+                f"{plant}_table": _table(plant, runs),
+                f"{plant}_false_alarms": str(total),
+                f"{plant}_false_alarm_runs": str(affected),
+                f"{plant}_margin_position": f"{pos:.2f}",
+                f"{plant}_margin_velocity": f"{vel:.2f}",
+                f"{plant}_start": f"{p['start']:g}",
+                f"{plant}_end": f"{p['start'] + p['length']:g}",
+                f"{plant}_duration": f"{p['duration']:g}",
+                f"{plant}_joint": str(p["joint"]),
+                f"{plant}_magnitudes": ", ".join(f"{k} {v:g}" for k, v in p["magnitude"].items() if v),
+                f"{plant}_noise": f"{scenario.noise_std[0]:g}",
+                f"{plant}_baseline": p["baseline"],
+            }
+        )
+    s = runs["nominal aic"].scenario
+    values.update(
+        threshold_position=f"{s.fault_threshold[0]:g}",
+        threshold_velocity=f"{s.fault_threshold[1]:g}",
+        window=f"{1000 * s.fault_window:g}",
+        arm_time=f"{s.fault_arm_time:g}",
+        seeds=str(len(SEEDS)),
+        band=f"{RECOVERY_BAND:g}",
+        figures=os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path))),
+    )
+    template = resources.files("drake_aic") / "experiments" / "templates" / "faults.md"
+    text = string.Template(template.read_text()).substitute(values)
+    with open(markdown_path, "w") as f:
+        f.write(text)
