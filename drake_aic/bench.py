@@ -874,7 +874,7 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     from drake_aic.soak import soak
 
     print("bench: soak ...", file=sys.stderr, flush=True)
-    r["soak"] = soak(out_dir, minutes=0.5 if quick else 10.0)
+    r["soak"] = soak(out_dir, minutes=0.25 if quick else 10.0)
     r["bench_wall_s"] = time.perf_counter() - start
     os.makedirs(out_dir, exist_ok=True)
     os.makedirs(os.path.dirname(os.path.abspath(report)), exist_ok=True)

@@ -35,7 +35,7 @@ PLANTS = {
         magnitude=dict(nan=0.0, dropout=0.5, stuck=0.0, outlier=0.5, bias=0.2, drift=0.2, noise_burst=0.2),
         # The AIC's equivalent PI gains make this loop unstable (docs/msd.md); a damped PD
         # instead (an integral would start from the AIC's first command and unwind slowly).
-        pid=dict(controller="pd", kp=[100.0], kd=[20.0]),
+        pid=["controller=pd", "kp=[100.0]", "kd=[20.0]"],
         baseline="Drake's PidController as a PD (kp = 100, kd = 20)",
     ),
     "panda": dict(
@@ -44,16 +44,26 @@ PLANTS = {
         length=2.0,
         joint=2,
         magnitude=dict(nan=0.0, dropout=0.5, stuck=0.0, outlier=0.5, bias=0.2, drift=0.2, noise_burst=0.2),
-        pid=dict(controller="pid"),  # the AIC's equivalent gains, as in docs/results.md
-        baseline="Drake's PidController with the AIC's equivalent PI gains (as in docs/results.md)",
+        # The kd = 0 PID with the AIC's equivalent gains diverges on this arm (docs/results.md):
+        # the full PID tuned there (its tuning.pid3) instead.
+        pid=None,
+        baseline="Drake's PidController, the full PID tuned in docs/results.md",
     ),
 }
 KEEP = ("t", "q", "target", "fault_residuals")
 
 
-def _base(plant, **changes):
-    p = PLANTS[plant]
-    return load_scenario(plant, duration=p["duration"], **changes)
+def _base(plant, overrides=(), **changes):
+    return load_scenario(plant, list(overrides), duration=PLANTS[plant]["duration"], **changes)
+
+
+def _pid(plant):
+    """The Drake baseline's overrides of one plant."""
+    if PLANTS[plant]["pid"] is not None:
+        return PLANTS[plant]["pid"]
+    from drake_aic.bench import pid_overrides
+
+    return pid_overrides()[0]
 
 
 def _fault(plant, kind):
@@ -64,12 +74,12 @@ def _fault(plant, kind):
 
 def cases(plant):
     """(label, scenario) of every run of one plant, in a fixed order."""
-    p = PLANTS[plant]
-    out = [("nominal aic", _base(plant, fault_monitor=True)), ("nominal pid", _base(plant, **p["pid"]))]
+    pid = _pid(plant)
+    out = [("nominal aic", _base(plant, fault_monitor=True)), ("nominal pid", _base(plant, pid))]
     for kind in FAULT_KINDS:
         for response in RESPONSES:
             out.append((f"{kind} {response}", _base(plant, faults=[_fault(plant, kind)], fault_response=response)))
-        out.append((f"{kind} pid", _base(plant, faults=[_fault(plant, kind)], **p["pid"])))
+        out.append((f"{kind} pid", _base(plant, pid, faults=[_fault(plant, kind)])))
     for seed in SEEDS:
         if seed:
             out.append((f"seed {seed}", _base(plant, fault_monitor=True, seed=seed)))
@@ -162,7 +172,7 @@ def plot_plant(plant, runs, path):
         ax.set_title(f"{kind} on the joint-{p['joint']} position sensor", fontsize=9)
         ax.grid(alpha=0.3)
         low, high = np.min(nominal.data["q"][j]), np.max(nominal.data["q"][j])
-        pad = max(0.5, high - low)
+        pad = 0.3 * (high - low) + 0.05  # runs that leave this band are clipped at its edge
         ax.set_ylim(low - pad, high + pad)
     axes[0].legend(fontsize=7, ncol=3, loc="upper right")
     axes[-1].set_xlabel("time (s)")
