@@ -60,6 +60,7 @@ GIB = 2**30
 
 class RunTooLarge(ValueError):
     """The run's logs would exceed ``Scenario.max_log_gib``; the message gives the numbers and the fix."""
+from drake_aic.fault_monitor import fault_summary
 
 
 @dataclass
@@ -372,6 +373,10 @@ def summarize(scenario: Scenario, data: dict, status: str = "complete", message:
             summary["effort_limited_steps"] = counts[:n].astype(int).tolist()
             summary["rate_limited_steps"] = counts[n:].astype(int).tolist()
     summary["torque_finite"] = bool(np.all(np.isfinite(data["actuation"])))
+    if "sensor_health" in data:
+        summary["faults"] = fault_summary(
+            data["t"], data["fault_active"], data["sensor_health"], grace=scenario.fault_window
+        )
     summary["config"] = scenario.resolved()
     return summary
 
