@@ -54,7 +54,7 @@ def _replay_cpp(o, o_prime, mu_d, mu0, mu_p0):
 
 
 def _logged(action_belief):
-    s = load_scenario("panda", list(BASELINE) + ["duration=2.0", f"action_belief={action_belief}"])
+    s = load_scenario("panda", **{**BASELINE, "duration": 2.0, "action_belief": action_belief})
     data = simulate(s).data
     assert np.all(data["clipped_steps"][:, -1] == 0)  # the project's clip never acted: the C++ has none
     return s, data

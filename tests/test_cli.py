@@ -269,7 +269,9 @@ def test_demo_writes_one_complete_run(tmp_path, monkeypatch, capsys):
         with open(path, "wb") as f:
             f.write(b"\x89PNG\r\n\x1a\n")
 
-    monkeypatch.setattr(panda_experiments, "plot_pick_and_place", plot)
+    import drake_aic.experiments.figures as figures
+
+    monkeypatch.setattr(figures, "plot_pick_and_place", plot)
     assert main(["demo", "--quiet", "--out", str(tmp_path)]) == 0
     assert not (tmp_path / "panda_diagram.svg").exists()  # the previous demo's rendering is gone
     assert (tmp_path / "notes.txt").read_text() == "not a run file"  # other files are left alone
