@@ -26,6 +26,7 @@ from drake_aic.learner import LEARNABLE
 PLANTS = {"msd": 1, "panda": 7}
 TASKS = ("step", "pick_and_place")
 CONTROLLERS = ("aic", "pid", "pd", "none")
+BLOCKS = ("fast", "reference")
 
 
 def _list(*values):
@@ -51,6 +52,9 @@ class Scenario:
     time_step: float = 1e-3  # s, the control period (and the plant's step)
     duration: float = 15.0  # s
     close_loop: bool = True  # False: estimation only, zero torque on the plant
+    # fast: float-only AIC blocks with numba kernels (drake_aic.fast); reference: the
+    # TemplateSystem blocks (also AutoDiffXd, Expression). Same results to the last bit.
+    blocks: str = "fast"
     # s between logged samples; 0 = every control step. A multiple of time_step.
     log_period: float = 0.0
 
@@ -186,6 +190,8 @@ def validate(s: Scenario) -> Scenario:
         raise ValueError("task: 'pick_and_place' needs plant: panda")
     if s.controller not in CONTROLLERS:
         raise ValueError(f"controller: '{s.controller}' is unknown; allowed: {list(CONTROLLERS)}")
+    if s.blocks not in BLOCKS:
+        raise ValueError(f"blocks: '{s.blocks}' is unknown; allowed: {list(BLOCKS)}")
     unknown = set(s.learn) - set(LEARNABLE)
     if unknown:
         raise ValueError(f"learn: unknown entries {sorted(unknown)}; allowed: any of {list(LEARNABLE)}")

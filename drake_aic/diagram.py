@@ -122,9 +122,23 @@ def add_plant(builder, scenario: Scenario) -> PlantPorts:
     return add_panda(builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass)
 
 
+def aic_block_classes(scenario: Scenario):
+    """(estimator, controller, learner) classes: the fast float blocks of
+    :mod:`drake_aic.fast.blocks` unless ``blocks: reference`` or numba cannot load, else
+    the TemplateSystem reference blocks (float, AutoDiffXd, Expression; same results)."""
+    from drake_aic.fast import compiled
+
+    if scenario.blocks == "fast" and compiled.AVAILABLE:
+        from drake_aic.fast.blocks import FastController, FastEstimator, FastLearner
+
+        return FastEstimator, FastController, FastLearner
+    return FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner
+
+
 def add_active_inference(builder, scenario: Scenario, observation, target):
     """Adds ``estimator``, ``controller`` and ``learner`` and wires them to each other."""
     s, n = scenario, scenario.num_joints
+    FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner = aic_block_classes(s)
     q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
     mu0 = s.per_joint("initial_mu") if s.initial_mu else q0
     mu_p0 = s.per_joint("initial_mu_prime") if s.initial_mu_prime else v0

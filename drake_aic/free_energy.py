@@ -92,7 +92,7 @@ def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionEr
     )
 
 
-def free_energy(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
+def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (6), up to its constant.
 
     With ``log_det=False`` the ln P terms are dropped, as in the baseline AIC
@@ -121,7 +121,7 @@ def gradient_action(errors: PredictionErrors, precisions: Precisions):
     return precisions.o * errors.o + precisions.o_prime * errors.o_prime
 
 
-def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
+def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """(∂F/∂P_o, ∂F/∂P_o') = ½(ε² − 1/P) per diagonal element (eq. (12))."""
     if log_det:
         return (
@@ -151,7 +151,7 @@ def action_rate(errors: PredictionErrors, precisions: Precisions, kappa_a):
     return -kappa_a * gradient_action(errors, precisions)
 
 
-def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kappa_sigma, *, log_det: bool = True):
+def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kappa_sigma, log_det: bool = True):
     """(dP_o/dt, dP_o'/dt) = −κ_σ ∂F/∂P (eq. (12))."""
     g_o, g_op = gradient_sensory_precision(errors, precisions, log_det=log_det)
     return -kappa_sigma * g_o, -kappa_sigma * g_op

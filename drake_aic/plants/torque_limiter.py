@@ -16,7 +16,7 @@ from pydrake.common.value import AbstractValue
 from pydrake.systems.framework import EventStatus, LeafSystem_, ValueProducer
 from pydrake.systems.scalar_conversion import TemplateSystem
 
-from drake_aic._systems import clip
+from drake_aic.fast import compiled
 
 __all__ = ["PANDA_TORQUE_RATE_LIMIT", "TorqueLimiter", "TorqueLimiter_", "check_time_step", "set_initial_torque"]
 
@@ -50,13 +50,8 @@ def _isnan_any(x: np.ndarray) -> bool:
 
 
 def _limit(prev, request, effort, step):
-    """(out, effort_active, rate_active): rate limit (±step) first, then effort (±effort)."""
-    if request.dtype != object and prev.dtype != object:
-        delta = request - prev
-        rate_active = np.abs(delta) > step
-        rate_limited = prev + clip(delta, -step, step)
-        effort_active = np.abs(rate_limited) > effort
-        return clip(rate_limited, -effort, effort), effort_active, rate_active
+    """(out, effort_active, rate_active) for AutoDiffXd: rate limit (±step) first, then
+    effort (±effort). Float runs use :func:`drake_aic.fast.compiled.torque_limit_step`."""
     n = len(request)
     out = np.empty(n, dtype=object)
     effort_active = np.zeros(n, dtype=bool)
@@ -144,6 +139,9 @@ def TorqueLimiter_(T):
             self._step = np.full(n, rate * h)
             self._tau0 = tau0
             self._has_init_input = bool(initial_torque_input)
+            # Float runs step with drake_aic.fast.compiled.torque_limit_step (numba-compiled
+            # when numba loads): the same limits as _limit, fewer crossings into Python a tick.
+            self._compiled = T is float
 
             self._request = self.DeclareVectorInputPort("torque_request", n)
             self._xd = self.DeclareDiscreteState(np.concatenate([tau0, np.zeros(2 * n)]))
@@ -231,12 +229,28 @@ def TorqueLimiter_(T):
             return _limit(prev, request, self._effort, self._step)
 
         def _calc_torque(self, context, output):
+            if self._compiled:
+                output.set_value(self._next_state(context)[: self._n])
+                return
             output.SetFromVector(self._limited_cache.Eval(context)[0])
+
+        def _next_state(self, context):
+            """Float: the next state [torque; counts] from the kernel, no cache entry."""
+            request = self._request.Eval(context)
+            new = compiled.torque_limit_step(
+                request, context.get_discrete_state(self._xd).get_value(), self._step, self._effort, self._n
+            )
+            if new.size == 0:
+                self._limited(context)  # raises, naming the port
+            return new
 
         def _calc_counts(self, context, output):
             output.SetFromVector(self._x(context)[self._n :])
 
         def _update(self, context, discrete_state):
+            if self._compiled:
+                discrete_state.get_mutable_vector(self._xd).set_value(self._next_state(context))
+                return EventStatus.Succeeded()
             out, effort_active, rate_active = self._limited_cache.Eval(context)
             n = self._n
             x = self._x(context)
