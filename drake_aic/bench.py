@@ -59,7 +59,7 @@ SLICE_S = 1.0  # s of simulated time per slice when closed-loop runs take turns
 DEFAULT_OUT = os.path.join("out", "bench")
 LOG_PERIOD = 0.01  # s, the decimated logging of item 3
 MIB = 2.0**20
-BLOCKS = ("none", "estimator", "controller", "learner", "all", "fused")
+BLOCKS = ("none", "estimator", "controller", "learner", "all", "all_reference", "fused")
 JOINTS = (1, 7, 21, 63)
 # The block that produces each signal a block reads, as wired in add_active_inference.
 PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_precision": "learner",
@@ -69,7 +69,8 @@ PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
 # Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}; the
 # logged run's ratio (logged_over_d_ratio) is taken against (d) of the same length.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
-          "d_over_a_ratio": ("d_aic_learning", "a_none")}
+          "d_over_a_ratio": ("d_aic_learning", "a_none"),
+          "d_reference_over_d_ratio": ("d_aic_learning_reference", "d_aic_learning")}
 
 
 @dataclass(frozen=True)
@@ -161,8 +162,10 @@ def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
                         load_scenario("panda", pid).replace(duration=duration), False),
         "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
         "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
-        "d_aic_learning_logged": (f"(d) with every port logged at every step ({logged_duration:g} s simulated)",
-                                  d.replace(duration=logged_duration), True),
+        "d_aic_learning_reference": ("(d) with the reference blocks (blocks: reference)",
+                                     d.replace(blocks="reference"), False),
+        "d_aic_learning_logged": (f"(d) with the default logging, every port at every step ({logged_duration:g} s "
+                                  "simulated)", d.replace(duration=logged_duration), True),
     }
 
 
@@ -290,6 +293,9 @@ def measure_closed_loop(settings: Settings) -> tuple:
                                   **_closed_loop_figures(s, times[name])}
     for key, (num, den) in RATIOS.items():
         cost[key] = _stats(np.divide(times[num], times[den]))
+    # What the AIC blocks add to a step of the plant's diagram, per repeat.
+    steps = d.num_steps
+    cost["d_minus_a_us_per_step"] = _stats(1e6 * np.subtract(times["d_aic_learning"], times["a_none"]) / steps)
     # The logged run is as long as the shortest growth run: compare it with (d) at that time.
     cost["logged_over_d_ratio"] = _stats(np.divide(times["d_aic_learning_logged"], at[shortest]))
 
@@ -314,10 +320,12 @@ def _fixed_value(name: str, n: int) -> np.ndarray:
     return values[name]
 
 
-def _make_block(name: str, n: int):
-    from drake_aic.controller import ActiveInferenceController
-    from drake_aic.estimator import FreeEnergyEstimator
-    from drake_aic.learner import HyperparameterLearner
+def _make_block(name: str, n: int, reference: bool = False):
+    """The library's block (the fast one when numba loads) or, with ``reference``, the TemplateSystem."""
+    from drake_aic.diagram import aic_block_classes
+
+    scenario = load_scenario("msd", ["blocks=reference"] * reference)
+    FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner = aic_block_classes(scenario)
 
     if name == "estimator":
         return FreeEnergyEstimator(num_joints=n, time_step=H, kappa_mu=11.67)
@@ -395,8 +403,9 @@ def block_diagram(n: int, which: str):
             builder.Connect(fixed(name), block.GetInputPort(name))
         hold(block.GetOutputPort("actuation"))
         return builder.Build()
-    names = {"all": ("estimator", "controller", "learner"), "none": ()}.get(which, (which,))
-    blocks = {name: builder.AddSystem(_make_block(name, n)) for name in names}
+    three = ("estimator", "controller", "learner")
+    names = {"all": three, "all_reference": three, "none": ()}.get(which, (which,))
+    blocks = {name: builder.AddSystem(_make_block(name, n, which == "all_reference")) for name in names}
     for block in blocks.values():
         for port in (block.get_input_port(i) for i in range(block.num_input_ports())):
             producer = blocks.get(PRODUCER.get(port.get_name()))
@@ -436,6 +445,8 @@ def measure_blocks(settings: Settings) -> tuple:
     # The price of the shape: three blocks over the fused reference, per repeat.
     cost["three_blocks_over_fused_ratio"] = {f"n{n}": _stats(np.divide(us[(n, "all")], us[(n, "fused")]))
                                              for n in (1, 7)}
+    cost["reference_over_fast_ratio"] = {f"n{n}": _stats(np.divide(us[(n, "all_reference")], us[(n, "all")]))
+                                         for n in (1, 7)}
     wired = [cost[f"n{n}"]["all"]["raw_us_per_tick"] for n in JOINTS]
     slope, intercept, _ = _fit(JOINTS, [w["median"] for w in wired])
     return cost, {"n": list(JOINTS), "us_per_tick": wired, "slope_us_per_joint": slope, "intercept_us": intercept}
@@ -467,10 +478,10 @@ def memory_child(duration: float, log_period: float, run: bool) -> None:
     print(json.dumps({"vmhwm_kib": hwm, "ru_maxrss_kib": maxrss, "log_bytes": log_bytes}))
 
 
-def _children(code: str, count: int = 1) -> list:
+def _children(code: str, count: int = 1, env=None) -> list:
     """Runs ``count`` fresh Python processes of ``code`` at once; the JSON each printed last."""
     children = [subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                                 text=True) for _ in range(count)]
+                                 text=True, env=env) for _ in range(count)]
     outputs = []
     for child in children:
         stdout, stderr = child.communicate()
@@ -523,11 +534,14 @@ def measure_sweep(settings: Settings) -> dict:
         per_min = [60 * len(scenarios) / t for t in times[k]]
         return {"workers": k, "wall_s": _stats(times[k]), "runs_per_min": _stats(per_min)}
 
+    speedup = np.divide(times[1], times[cores])
+    ceiling = _parallel_ceiling(settings.sweep_duration_s / 3, settings.sweep_repeats, cores)
     return {"runs": len(scenarios), "simulated_s": settings.sweep_duration_s, "repeats": settings.sweep_repeats,
             "quick": settings == QUICK,
             "cores": cores, "one_worker": figures(1), "all_cores": figures(cores),
-            "speedup_ratio": _stats(np.divide(times[1], times[cores])),
-            "machine_ceiling": _parallel_ceiling(settings.sweep_duration_s / 3, settings.sweep_repeats, cores)}
+            "speedup_ratio": _stats(speedup), "machine_ceiling": ceiling,
+            # Per repeat: the sweep's speed-up over the ceiling measured in the same repeat.
+            "speedup_over_ceiling_ratio": _stats(speedup / np.asarray(ceiling["ceiling_ratio"]["values"]))}
 
 
 def scaling_child(duration: float) -> None:
@@ -556,6 +570,33 @@ def _parallel_ceiling(duration: float, repeats: int, cores: int) -> dict:
             "ceiling_ratio": _stats(cores * np.divide(alone, together))}
 
 
+# ---------------------------------------------------------------------------- cold start
+def cold_start_child(duration: float) -> None:
+    """Runs in a fresh process: import, build and simulate (d) for ``duration`` s; prints the times."""
+    start = time.perf_counter()
+    from drake_aic.experiments.panda import demo_scenario
+    from drake_aic.simulate import simulate
+
+    imported = time.perf_counter()
+    simulate(demo_scenario().replace(duration=duration))
+    print(json.dumps({"import_s": imported - start, "simulate_s": time.perf_counter() - imported}))
+
+
+def measure_cold_start(settings: Settings) -> dict:
+    """Item 7: the first run in a fresh process with an empty numba cache, then the second one
+    (the cache filled by the first), each in its own child: what compiling the kernels costs once."""
+    import tempfile
+
+    duration = settings.msd_duration_s / 10
+    code = f"from drake_aic.bench import cold_start_child; cold_start_child({duration!r})"
+    with tempfile.TemporaryDirectory(prefix="drake-aic-numba-") as cache:
+        env = {**os.environ, "NUMBA_CACHE_DIR": cache}
+        first = _children(code, env=env)[0]
+        second = _children(code, env=env)[0]
+    return {"simulated_s": duration, "first": first, "second": second,
+            "first_minus_second_s": first["import_s"] + first["simulate_s"] - second["import_s"] - second["simulate_s"]}
+
+
 # ---------------------------------------------------------------------------- profile
 class _EmptyUpdate(LeafSystem):
     """One periodic discrete update whose Python handler does nothing: the callback's cost."""
@@ -576,6 +617,9 @@ def _unit_costs(repeats: int) -> dict:
         block.get_input_port(i).FixValue(context, np.ones(block.get_input_port(i).size()))
     port, update = block.GetInputPort("observation"), block.AllocateDiscreteVariables()
     x, y = np.ones(7), np.full(7, 2.0)
+    from drake_aic.fast.compiled import estimator_step as kernel
+
+    u, belief, pid = np.ones(63), np.ones(21), np.zeros(7, bool)
     ops = {
         "input port Eval (14)": lambda: port.Eval(context),
         "discrete state read (21)": lambda: context.get_discrete_state(0).CopyToVector(),
@@ -583,7 +627,11 @@ def _unit_costs(repeats: int) -> dict:
         "parameter rows from the cache": lambda: block._parameters(context),
         "one numpy ufunc on 7-vectors (x * y)": lambda: x * y,
         "namedtuple of 3 arrays (fe.Belief)": lambda: fe.Belief(x, x, x),
+        "discrete state read, get_value() (21)": lambda: context.get_discrete_state(0).get_value(),
+        "numba kernel call (estimator step, n = 7)": lambda: kernel(u, belief, H, 7, pid, False),
     }
+    for f in ops.values():
+        f()  # the kernel compiles (or loads from numba's cache) on its first call: not timed
     costs = {name: _stats([1e6 * _timed(_loop, f, 20000) / 20000 for _ in range(repeats)]) for name, f in ops.items()}
 
     def tick_us(system):
@@ -645,19 +693,28 @@ def _target(what: str, goal: float, measured: float, at_most: bool = True) -> di
 def evaluate_targets(r: dict) -> dict:
     """{name: {what, goal, goal_value, measured, met, margin}}; margin ≥ 0 exactly when the target is met."""
     cores = r["sweep"]["cores"]
+    dc = r["diagram_cost"]
+    logged = dc["variants"]["d_aic_learning_logged"]
     return {
         "d_over_b_ratio": _target("wall time of (d), the AIC with updates, over (b), Drake's PidController",
-                                  2.0, r["diagram_cost"]["d_over_b_ratio"]["median"]),
+                                  1.3, dc["d_over_b_ratio"]["median"]),
+        "d_minus_a_us_per_step": _target("what the AIC blocks add to the plant's diagram: (d) − (a), µs per step",
+                                         35.0, dc["d_minus_a_us_per_step"]["median"]),
         "blocks_n7_us_per_tick": _target("estimator + controller + learner wired, n = 7, raw µs per tick",
-                                         50.0, r["block_cost"]["n7"]["all"]["raw_us_per_tick"]["median"]),
+                                         20.0, r["block_cost"]["n7"]["all"]["raw_us_per_tick"]["median"]),
+        "logged_realtime_factor_ratio": _target("real-time factor of (d) with the default logging",
+                                                10.0, logged["realtime_factor_ratio"]["median"], at_most=False),
+        "logged_over_d_ratio": _target("wall time of (d) with the default logging over (d) unlogged",
+                                       1.2, dc["logged_over_d_ratio"]["median"]),
         "wall_linearity_long_over_fresh_ratio": _target(
             "wall time of one long (d) run over fresh short runs of the same total length, taking turns "
             "(1 = linear, > 1 = it slows down as it runs)",
             1.05, r["growth"]["duration"]["long_over_fresh_ratio"]["median"]),
         "decimated_rss_slope_mib_per_100s": _target("peak RSS of decimated runs: MiB per 100 s simulated",
                                                     5.0, r["memory"]["growth"]["rss_slope_mib_per_100s"]),
-        "sweep_speedup_ratio": _target(f"Table I sweep speed-up on {cores} cores", 1.8 if cores == 2 else 0.9 * cores,
-                                       r["sweep"]["speedup_ratio"]["median"], at_most=False),
+        "sweep_speedup_over_ceiling_ratio": _target(
+            f"Table I sweep speed-up on {cores} cores over the parallel ceiling measured on this machine",
+            0.95, r["sweep"]["speedup_over_ceiling_ratio"]["median"], at_most=False),
     }
 
 
@@ -715,17 +772,21 @@ def _report_diagram_cost(dc: dict) -> list:
              _spread(v["us_per_step"])] for k, v in dc["variants"].items()]
     ratios = [[k.removesuffix("_ratio").replace("_over_", " / "), _spread(dc[k])]
               for k in (*RATIOS, "logged_over_d_ratio")]
+    ratios.append(["d − a (µs per step)", _spread(dc["d_minus_a_us_per_step"])])
     return [f"## 1. Diagram cost on the Panda pick-and-place ({dc['simulated_s']:g} s simulated, "
             f"{dc['time_step_s'] * 1e3:g} ms step, {dc['repeats']} repeats)",
             f"PID gains: {dc['pid_gains_source']}. No loggers except in the last row. Build: build the diagram, "
             "create the context and initialize, measured once.",
             _table(["variant", "what", "build (s)", "wall (s)", "real-time factor", "µs per step"], rows),
             _table(["ratio of wall times (per repeat)", "value"], ratios),
-            "logged / d compares the logged run with (d) of the same simulated length."]
+            "logged / d compares the logged run with (d) of the same simulated length. (d) and (d) reference "
+            "differ only in `blocks`: the fast float blocks (drake_aic.fast) or the TemplateSystem blocks; "
+            "their trajectories are the same to the last bit (tests/test_fast.py)."]
 
 
 def _report_blocks(bc: dict) -> list:
-    label = {"all": "all three, wired", "fused": "fused reference (not the library)"}
+    label = {"all": "all three, wired", "all_reference": "all three, reference blocks",
+             "fused": "fused reference (not the library)"}
     rows = [[f"n = {n}", label.get(w, w), _spread(v["raw_us_per_tick"]), _spread(v["net_us_per_tick"]),
              f"{v['raw_tick_fraction']:.3f}", f"{v['net_tick_fraction']:.3f}"]
             for n in (1, 7) for w, v in bc[f"n{n}"].items()]
@@ -739,7 +800,19 @@ def _report_blocks(bc: dict) -> list:
             "block with constant parameters and one state vector, calling the same `free_energy` functions "
             "(`bench.FusedReference`; a test checks it steps exactly like the three blocks). It measures the "
             f"price of the three-block shape: the three blocks cost {_spread(ratio['n7'])} times the fused "
-            f"block at n = 7 ({_spread(ratio['n1'])} at n = 1)."]
+            f"block at n = 7 ({_spread(ratio['n1'])} at n = 1). The reference blocks (the TemplateSystems, "
+            f"`blocks: reference`) cost {_spread(bc['reference_over_fast_ratio']['n7'])} times the fast ones "
+            f"at n = 7."]
+
+
+def _report_cold_start(cs: dict) -> list:
+    rows = [[name, f"{cs[name]['import_s']:.2f}", f"{cs[name]['simulate_s']:.2f}"] for name in ("first", "second")]
+    return ["## 7. Cold start (numba's compile cache)",
+            f"Two fresh processes one after the other, each importing drake-aic and simulating {cs['simulated_s']:g} s "
+            "of (d) with every port logged, sharing a `NUMBA_CACHE_DIR` that is empty before the first: the "
+            "first compiles the kernels and writes the cache, the second loads them.",
+            _table(["process", "import (s)", "build + simulate (s)"], rows),
+            f"Compiling once costs {cs['first_minus_second_s']:.1f} s."]
 
 
 def _report_memory(mem: dict) -> list:
@@ -796,7 +869,8 @@ def _report_sweep(sw: dict) -> list:
             f"Wall time of `simulate_many(..., keep={SWEEP_KEEP})`, including process start-up: each run "
             "brings back its summary and the arrays Table I's metrics need, as `reproduce` does. This "
             "process is one lane and the other cores are worker processes.",
-            _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}.",
+            _table(["workers", "wall (s)", "runs per minute"], rows), f"Speed-up: {_spread(sw['speedup_ratio'])}; "
+            f"over the ceiling below, measured in the same repeat: {_spread(sw['speedup_over_ceiling_ratio'])}.",
             f"What the machine allows: one {c['simulated_s']:g} s run of (d) alone in a fresh process takes "
             f"{_spread(c['alone_wall_s'])} s; {sw['cores']} of them side by side, in {sw['cores']} processes, "
             f"take {_spread(c['side_by_side_wall_s'])} s each at the slowest. So {sw['cores']} cores give at most "
@@ -833,6 +907,7 @@ def report_markdown(r: dict, figure: str) -> str:
               "variant alike."]
     parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
     parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
+    parts += _report_cold_start(r["cold_start"])
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
@@ -855,6 +930,7 @@ def measure(settings: Settings, quick: bool) -> dict:
     r["memory"] = phase("memory", measure_memory)
     r["sweep"] = phase("sweep", measure_sweep)
     r["profile"] = phase("profile", measure_profile)
+    r["cold_start"] = phase("cold_start", measure_cold_start)
     r["targets"] = evaluate_targets(r)
     return r
 

@@ -13,10 +13,11 @@ from pydrake.systems.analysis import Simulator
 from drake_aic import bench
 from drake_aic.cli import main
 
-VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_logged")
-RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "logged_over_d_ratio")
-TARGETS = ("d_over_b_ratio", "blocks_n7_us_per_tick", "wall_linearity_long_over_fresh_ratio",
-           "decimated_rss_slope_mib_per_100s", "sweep_speedup_ratio")
+VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_reference", "d_aic_learning_logged")
+RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "d_reference_over_d_ratio", "logged_over_d_ratio")
+TARGETS = ("d_over_b_ratio", "d_minus_a_us_per_step", "blocks_n7_us_per_tick", "logged_realtime_factor_ratio",
+           "logged_over_d_ratio", "wall_linearity_long_over_fresh_ratio", "decimated_rss_slope_mib_per_100s",
+           "sweep_speedup_over_ceiling_ratio")
 MACHINE = ("nproc", "platform", "cpu_model", "python", "numpy", "drake", "date")
 
 
@@ -71,6 +72,11 @@ def test_diagram_cost(quick):
     assert not any(cost["variants"][name]["loggers"] for name in VARIANTS[:-1])
     for name in RATIOS:
         positive_spread(get(cost, name), name)
+    # d − a per repeat, in µs per step, from the same walls as the variants.
+    d_minus_a = get(cost, "d_minus_a_us_per_step")
+    steps = cost["simulated_s"] / cost["time_step_s"]
+    walls = zip(cost["variants"]["d_aic_learning"]["wall_s"]["values"], cost["variants"]["a_none"]["wall_s"]["values"])
+    assert d_minus_a["values"] == pytest.approx([1e6 * (d - a) / steps for d, a in walls], rel=1e-6)
 
 
 def test_block_cost(quick):
@@ -85,6 +91,7 @@ def test_block_cost(quick):
             assert b["net_us_per_tick"]["median"] < b["raw_us_per_tick"]["max"]
         assert get(cost, f"n{n}.none.net_us_per_tick.median") == 0
         positive_spread(get(cost, f"three_blocks_over_fused_ratio.n{n}"), f"three blocks / fused, n = {n}")
+        positive_spread(get(cost, f"reference_over_fast_ratio.n{n}"), f"reference / fast, n = {n}")
 
 
 def test_memory(quick):
@@ -155,6 +162,17 @@ def test_sweep(quick):
     for key in ("alone_wall_s", "side_by_side_wall_s", "ceiling_ratio"):
         positive_spread(ceiling[key], f"sweep.machine_ceiling.{key}")
     assert ceiling["ceiling_ratio"]["max"] <= 1.5 * sweep["cores"]  # side by side is never much faster
+    fraction = get(sweep, "speedup_over_ceiling_ratio")["values"]
+    paired = np.divide(sweep["speedup_ratio"]["values"], ceiling["ceiling_ratio"]["values"])
+    assert fraction == pytest.approx(paired.tolist())
+
+
+def test_cold_start(quick):
+    cold = get(quick["r"], "cold_start")
+    for run in ("first", "second"):
+        assert cold[run]["import_s"] > 0 and cold[run]["simulate_s"] > 0, run
+    total = {run: cold[run]["import_s"] + cold[run]["simulate_s"] for run in ("first", "second")}
+    assert cold["first_minus_second_s"] == pytest.approx(total["first"] - total["second"])
 
 
 def test_targets_and_check_exit_code(quick):
@@ -170,10 +188,10 @@ def test_targets_and_check_exit_code(quick):
 def test_missed_target_is_reported_as_missed(quick):
     r = json.loads(json.dumps(quick["r"]))
     r["diagram_cost"]["d_over_b_ratio"]["median"] = 2.5
-    r["sweep"]["speedup_ratio"]["median"] = 0.5
+    r["sweep"]["speedup_over_ceiling_ratio"]["median"] = 0.5
     targets = bench.evaluate_targets(r)
-    assert not targets["d_over_b_ratio"]["met"] and not targets["sweep_speedup_ratio"]["met"]
-    r["diagram_cost"]["d_over_b_ratio"]["median"] = 1.5
+    assert not targets["d_over_b_ratio"]["met"] and not targets["sweep_speedup_over_ceiling_ratio"]["met"]
+    r["diagram_cost"]["d_over_b_ratio"]["median"] = 1.2
     assert bench.evaluate_targets(r)["d_over_b_ratio"]["met"]
 
 
@@ -183,7 +201,7 @@ def test_report_and_plot(quick):
     assert report.startswith("# ") and "--quick" in report and "indicative only" in report
     for name in TARGETS:
         assert name in report, name
-    assert "](growth.png)" in report and "## 6. Where the time goes" in report
+    assert "](growth.png)" in report and "## 6. Where the time goes" in report and "## 7. Cold start" in report
     with open(out / "growth.png", "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 
@@ -206,7 +224,7 @@ def _block_states(which: str, n: int, ticks: int) -> np.ndarray:
 
 def test_fused_reference_steps_exactly_like_the_three_blocks():
     n, ticks = 3, 300
-    three, fused = _block_states("all", n, ticks), _block_states("fused", n, ticks)
+    three, fused = _block_states("all_reference", n, ticks), _block_states("fused", n, ticks)
     initial = np.concatenate([np.zeros(4 * n), np.ones(3 * n)])
     assert np.all(np.abs(three - initial) > 1e-6)  # every state moved: belief, action, precisions, τ⁻¹
     np.testing.assert_allclose(fused, three, rtol=1e-12, atol=1e-15)

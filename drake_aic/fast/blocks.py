@@ -7,8 +7,9 @@ block (:class:`~drake_aic.estimator.FreeEnergyEstimator`,
 in the exported diagram. Inside, C++ systems do the plumbing and one Python
 system (the "core") does one thing a tick:
 
-* a C++ ``Selector`` stacks the role's inputs into one vector, so the core reads
-  them with one ``Eval``;
+* a C++ ``Selector`` stacks the role's inputs and its numeric parameters (held by
+  an inner ``ConstantVectorSource`` named ``parameters``, whose value is a Context
+  parameter) into one vector, so the core reads all of them with one ``Eval``;
 * the core calls one numba kernel of :mod:`drake_aic.fast.compiled` (the compiled
   functions of :mod:`drake_aic.free_energy`) and writes its state or its output;
 * C++ systems hold what the reference keeps as extra state: the controller's
@@ -23,9 +24,9 @@ read only when logged (``prediction_errors``, ``free_energy``,
 ``equivalent_pid_gains``) are Python output ports, cached by Drake.
 
 The numeric parameters (gains, Σ_μ⁻¹, bounds, learning rates) stay Context
-parameters of the core, addressed by name through the role's
-``set_parameter``/``get_parameter`` as on the reference blocks, so one built
-diagram still serves a sweep.
+parameters (of the inner ``parameters`` source), addressed by name through the
+role's ``set_parameter``/``get_parameter`` as on the reference blocks, so one
+built diagram still serves a sweep.
 
 These are float-only (no scalar conversion): for AutoDiffXd and Expression use
 the reference blocks (``blocks: reference`` in the scenario).
@@ -33,10 +34,10 @@ the reference blocks (``blocks: reference`` in the scenario).
 
 import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
-from pydrake.systems.primitives import LinearSystem, Selector, SelectorParams
+from pydrake.systems.primitives import ConstantVectorSource, LinearSystem, Selector, SelectorParams
 
 from drake_aic import free_energy as fe
-from drake_aic._systems import NamedParameters, per_joint
+from drake_aic._systems import per_joint
 from drake_aic.fast import compiled as kernels
 
 
@@ -86,54 +87,59 @@ def discrete_counter(n, h) -> LinearSystem:
 
 
 class _Role(Diagram):
-    """A role Diagram whose numeric parameters live in its Python core."""
+    """A role Diagram whose numeric parameters (k rows of n) live in its inner
+    ``parameters`` ConstantVectorSource, the last input of its ``inputs`` Selector."""
 
-    def _finish(self, builder, core):
-        self._core = core
-        builder.BuildInto(self)
+    def _add_parameters(self, builder, n: int, defaults: dict):
+        self._param_n = n
+        self._param_row = {name: i for i, name in enumerate(defaults)}
+        stacked = np.concatenate([per_joint(v, n) for v in defaults.values()])
+        self._source = builder.AddNamedSystem("parameters", ConstantVectorSource(stacked))
+        return self._source.get_output_port()
 
     def parameter_names(self) -> list[str]:
-        return self._core.parameter_names()
+        """Names of this block's numeric parameters, in declaration order."""
+        return list(self._param_row)
+
+    def _row(self, name: str) -> int:
+        if name not in self._param_row:
+            raise ValueError(f"{self.get_name()}: unknown parameter '{name}'; known: {self.parameter_names()}")
+        return self._param_row[name]
 
     def get_parameter(self, context, name: str) -> np.ndarray:
         """The per-joint value of parameter ``name`` in ``context`` (this role's own context)."""
-        return self._core.get_parameter(self.GetSubsystemContext(self._core, context), name)
+        row, n = self._row(name), self._param_n
+        values = self._source.get_source_value(self.GetSubsystemContext(self._source, context)).get_value()
+        return values[row * n : (row + 1) * n].copy()
 
     def set_parameter(self, context, name: str, value) -> None:
         """Sets parameter ``name`` (a scalar means the same value on every joint)."""
-        self._core.set_parameter(self.GetMutableSubsystemContext(self._core, context), name, value)
-
-
-class _Core(LeafSystem, NamedParameters):
-    def _params(self, context):
-        return context.get_numeric_parameter(self._param_index).get_value()
+        row, n = self._row(name), self._param_n
+        vector = self._source.get_mutable_source_value(self.GetMutableSubsystemContext(self._source, context))
+        values = vector.get_value().copy()
+        values[row * n : (row + 1) * n] = per_joint(value, n)
+        vector.set_value(values)
 
 
 # ----------------------------------------------------------------------------- estimator
-class _EstimatorCore(_Core):
-    def __init__(self, n, h, initial_belief, parameters, pid, log_det):
+class _EstimatorCore(LeafSystem):
+    def __init__(self, n, h, initial_belief, pid, log_det):
         LeafSystem.__init__(self)
         self.set_name("estimator_core")
         self._n, self._h, self._pid, self._any_pid, self._log_det = n, h, pid, bool(pid.any()), log_det
-        self._u = self.DeclareVectorInputPort("inputs", 6 * n)
+        self._u = self.DeclareVectorInputPort("inputs", 9 * n)  # inputs (6n), parameters (3n)
         self._state = self.DeclareDiscreteState(initial_belief)
-        self._declare_parameters(float, n, parameters)
         deps = {self.discrete_state_ticket(self._state), self._u.ticket()}
         if self._any_pid:
             self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=deps)
         else:
             self.DeclareStateOutputPort("belief", self._state)
         self.DeclareVectorOutputPort("prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=deps)
-        self.DeclareVectorOutputPort(
-            "free_energy", 1, self._calc_free_energy, prerequisites_of_calc=deps | {self.all_parameters_ticket()}
-        )
-        self.DeclareVectorOutputPort(
-            "prior_precision", 2 * n, self._calc_prior, prerequisites_of_calc={self.all_parameters_ticket()}
-        )
+        self.DeclareVectorOutputPort("free_energy", 1, self._calc_free_energy, prerequisites_of_calc=deps)
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
 
     def _x(self, context):
-        return context.get_discrete_state(self._state).get_value()
+        return context.get_discrete_state_vector().get_value()  # the core's only group
 
     def _calc_belief(self, context, output):
         output.set_value(kernels.estimator_belief(self._u.Eval(context), self._x(context), self._n, self._pid, True))
@@ -148,18 +154,13 @@ class _EstimatorCore(_Core):
         n = self._n
         e = self._errors(context)
         errors = fe.PredictionErrors(e[:n], e[n : 2 * n], e[2 * n : 3 * n], e[3 * n :])
-        u, p = self._u.Eval(context), self._params(context)
-        precisions = fe.Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], p[n : 2 * n], p[2 * n :])
+        u = self._u.Eval(context)
+        precisions = fe.Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], u[7 * n : 8 * n], u[8 * n :])
         output.set_value([fe.free_energy(errors, precisions, log_det=self._log_det)])
 
-    def _calc_prior(self, context, output):
-        output.set_value(self._params(context)[self._n :])
-
     def _update(self, context, discrete_state):
-        new = kernels.estimator_step(
-            self._u.Eval(context), self._x(context), self._params(context), self._h, self._n, self._pid, self._any_pid
-        )
-        discrete_state.get_mutable_vector(self._state).set_value(new)
+        new = kernels.estimator_step(self._u.Eval(context), self._x(context), self._h, self._n, self._pid, self._any_pid)
+        discrete_state.set_value(new)  # the core's only group
 
 
 class FastEstimator(_Role):
@@ -182,8 +183,9 @@ class FastEstimator(_Role):
         - free_energy
         - prior_precision
 
-    Inside: ``inputs`` (C++ Selector stacking the four inputs) → ``estimator_core``
-    (belief state, parameters ``kappa_mu``, ``sigma_mu_inv``, ``sigma_mu_prime_inv``).
+    Inside: ``inputs`` (C++ Selector stacking the four inputs and ``parameters``:
+    ``kappa_mu``, ``sigma_mu_inv``, ``sigma_mu_prime_inv``) → ``estimator_core``
+    (the belief state). ``prior_precision`` comes from the Selector (C++).
     Arguments as for the reference block.
     """
 
@@ -208,36 +210,37 @@ class FastEstimator(_Role):
             "sigma_mu_prime_inv": per_joint(sigma_mu_prime_inv, n),
         }
         b = DiagramBuilder()
+        source = self._add_parameters(b, n, parameters)
         names = [("observation", 2 * n), ("target", n), ("sensory_precision", 2 * n), ("tau_inverse", n)]
-        stack = b.AddNamedSystem("inputs", stacker(names))
-        core = b.AddSystem(_EstimatorCore(n, float(time_step), x0, parameters, pid, bool(log_det)))
-        b.Connect(stack.get_output_port(), core.get_input_port())
+        inputs = names + [("parameters", 3 * n)]
+        everything = [(i, 0, size) for i, (_, size) in enumerate(inputs)]
+        stack = b.AddNamedSystem("inputs", selector(inputs, [("inputs", everything), ("prior_precision", [(4, n, 2 * n)])]))
+        core = b.AddSystem(_EstimatorCore(n, float(time_step), x0, pid, bool(log_det)))
+        b.Connect(source, stack.get_input_port(4))
+        b.Connect(stack.get_output_port(0), core.get_input_port())
         for i, (name, _) in enumerate(names):
             b.ExportInput(stack.get_input_port(i), name)
-        for name in ("belief", "prediction_errors", "free_energy", "prior_precision"):
+        for name in ("belief", "prediction_errors", "free_energy"):
             b.ExportOutput(core.GetOutputPort(name), name)
-        self._finish(b, core)
+        b.ExportOutput(stack.get_output_port(1), "prior_precision")
+        b.BuildInto(self)
 
 
 # ----------------------------------------------------------------------------- controller
-class _ControllerCore(_Core):
-    def __init__(self, n, h, parameters):
+class _ControllerCore(LeafSystem):
+    def __init__(self, n, h):
         LeafSystem.__init__(self)
         self.set_name("controller_core")
         self._n, self._h = n, h
-        self._u = self.DeclareVectorInputPort("inputs", 8 * n)
-        self._declare_parameters(float, n, parameters)
-        self.DeclareVectorOutputPort("step", 2 * n, self._calc_step)
+        self._u = self.DeclareVectorInputPort("inputs", 10 * n)  # inputs, held a (8n), parameters (2n)
+        self.DeclareVectorOutputPort("step", 2 * n, self._calc_step, prerequisites_of_calc={self._u.ticket()})
         self.DeclareVectorOutputPort(
-            "equivalent_pid_gains",
-            2 * n,
-            self._calc_gains,
-            prerequisites_of_calc={self._u.ticket(), self.all_parameters_ticket()},
+            "equivalent_pid_gains", 2 * n, self._calc_gains, prerequisites_of_calc={self._u.ticket()}
         )
 
     def _calc_step(self, context, output):
         u = self._u.Eval(context)
-        y = kernels.controller_step(u, self._params(context), self._h, self._n)
+        y = kernels.controller_step(u, self._h, self._n)
         if y.size == 0:
             self._refuse(context, u)
         output.set_value(y)
@@ -253,8 +256,8 @@ class _ControllerCore(_Core):
 
     def _calc_gains(self, context, output):
         n = self._n
-        u, p = self._u.Eval(context), self._params(context)
-        kp, ki = kernels.equivalent_pid_gains(p[:n], u[5 * n : 6 * n], u[6 * n : 7 * n])
+        u = self._u.Eval(context)
+        kp, ki = kernels.equivalent_pid_gains(u[8 * n : 9 * n], u[5 * n : 6 * n], u[6 * n : 7 * n])
         output.set_value(np.concatenate([kp, ki]))
 
 
@@ -278,8 +281,8 @@ class FastController(_Role):
         - equivalent_pid_gains
         - clipped_steps
 
-    Inside: ``inputs`` (C++ Selector: the three inputs and the held action) →
-    ``controller_core`` (stateless; parameters ``kappa_a``, ``action_limit``) →
+    Inside: ``inputs`` (C++ Selector: the three inputs, the held action and
+    ``parameters``: ``kappa_a``, ``action_limit``) → ``controller_core`` (stateless) →
     ``outputs`` (C++ Selector: [a_{k+1}; clip flags]) → ``action`` (C++ discrete
     hold, the state a) and ``clip_counter`` (C++, the counts).
     """
@@ -289,9 +292,11 @@ class FastController(_Role):
         n, h = int(num_joints), float(time_step)
         parameters = {"kappa_a": per_joint(kappa_a, n), "action_limit": per_joint(action_limit, n)}
         b = DiagramBuilder()
+        source = self._add_parameters(b, n, parameters)
         names = [("observation", 2 * n), ("belief", 3 * n), ("sensory_precision", 2 * n), ("action", n)]
-        stack = b.AddNamedSystem("inputs", stacker(names))
-        core = b.AddSystem(_ControllerCore(n, h, parameters))
+        stack = b.AddNamedSystem("inputs", stacker(names + [("parameters", 2 * n)]))
+        core = b.AddSystem(_ControllerCore(n, h))
+        b.Connect(source, stack.get_input_port(4))
         split = b.AddNamedSystem("outputs", splitter(2 * n, [("actuation", n), ("clipped", n)]))
         hold = b.AddNamedSystem("action", discrete_hold(n, h, initial_action))
         counter = b.AddNamedSystem("clip_counter", discrete_counter(n, h))
@@ -305,19 +310,18 @@ class FastController(_Role):
         b.ExportOutput(split.get_output_port(0), "actuation")
         b.ExportOutput(core.GetOutputPort("equivalent_pid_gains"), "equivalent_pid_gains")
         b.ExportOutput(counter.get_output_port(), "clipped_steps")
-        self._finish(b, core)
+        b.BuildInto(self)
 
 
 # ----------------------------------------------------------------------------- learner
-class _LearnerCore(_Core):
-    def __init__(self, n, h, initial, parameters, pid, learn, log_det):
+class _LearnerCore(LeafSystem):
+    def __init__(self, n, h, initial, pid, learn, log_det):
         LeafSystem.__init__(self)
         self.set_name("learner_core")
         self._n, self._h, self._pid, self._any_pid, self._log_det = n, h, pid, bool(pid.any()), log_det
         self._learn_tau, self._learn_precision = "tau" in learn, "sensory_precision" in learn
-        self._u = self.DeclareVectorInputPort("inputs", 8 * n)
+        self._u = self.DeclareVectorInputPort("inputs", 13 * n)  # inputs (8n), parameters (5n)
         self._state = self.DeclareDiscreteState(initial)
-        self._declare_parameters(float, n, parameters)
         self.DeclareStateOutputPort("state", self._state)
         if self._learn_tau or self._learn_precision:
             self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
@@ -325,8 +329,7 @@ class _LearnerCore(_Core):
     def _update(self, context, discrete_state):
         new = kernels.learner_step(
             self._u.Eval(context),
-            context.get_discrete_state(self._state).get_value(),
-            self._params(context),
+            context.get_discrete_state_vector().get_value(),
             self._h,
             self._n,
             self._pid,
@@ -335,7 +338,7 @@ class _LearnerCore(_Core):
             self._learn_tau,
             self._log_det,
         )
-        discrete_state.get_mutable_vector(self._state).set_value(new)
+        discrete_state.set_value(new)  # the core's only group
 
 
 class FastLearner(_Role):
@@ -357,9 +360,10 @@ class FastLearner(_Role):
         - sensory_precision
         - tau_inverse
 
-    Inside: ``inputs`` (C++ Selector) → ``learner_core`` (state [Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹];
-    parameters ``kappa_sigma``, ``kappa_tau``, ``precision_min``, ``precision_max``,
-    ``tau_inv_min``) → ``outputs`` (C++ Selector splitting the state into the two ports).
+    Inside: ``inputs`` (C++ Selector: the four inputs and ``parameters``:
+    ``kappa_sigma``, ``kappa_tau``, ``precision_min``, ``precision_max``,
+    ``tau_inv_min``) → ``learner_core`` (state [Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹]) → ``outputs``
+    (C++ Selector splitting the state into the two ports).
     """
 
     def __init__(
@@ -390,9 +394,11 @@ class FastLearner(_Role):
         names = ("kappa_sigma", "kappa_tau", "precision_min", "precision_max", "tau_inv_min")
         parameters = {k: per_joint(v, n) for k, v in zip(names, values)}
         b = DiagramBuilder()
+        source = self._add_parameters(b, n, parameters)
         inputs = [("observation", 2 * n), ("belief", 3 * n), ("target", n), ("prior_precision", 2 * n)]
-        stack = b.AddNamedSystem("inputs", stacker(inputs))
-        core = b.AddSystem(_LearnerCore(n, float(time_step), initial, parameters, np.isinf(tau), tuple(learn), bool(log_det)))
+        stack = b.AddNamedSystem("inputs", stacker(inputs + [("parameters", 5 * n)]))
+        core = b.AddSystem(_LearnerCore(n, float(time_step), initial, np.isinf(tau), tuple(learn), bool(log_det)))
+        b.Connect(source, stack.get_input_port(4))
         split = b.AddNamedSystem("outputs", splitter(3 * n, [("sensory_precision", 2 * n), ("tau_inverse", n)]))
         b.Connect(stack.get_output_port(), core.get_input_port())
         b.Connect(core.get_output_port(), split.get_input_port())
@@ -400,4 +406,4 @@ class FastLearner(_Role):
             b.ExportInput(stack.get_input_port(i), name)
         b.ExportOutput(split.get_output_port(0), "sensory_precision")
         b.ExportOutput(split.get_output_port(1), "tau_inverse")
-        self._finish(b, core)
+        b.BuildInto(self)

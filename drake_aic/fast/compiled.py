@@ -85,7 +85,8 @@ Belief, PredictionErrors, Precisions = fe.Belief, fe.PredictionErrors, fe.Precis
 
 
 # --- step kernels (glue only: slicing, Euler, clip, the PID-mode mask) -------------
-# u is the role's inputs stacked in port order, x its state, p its parameters (k·n).
+# u is the role's inputs stacked in port order followed by its parameters (k rows of n),
+# x its state.
 
 
 def _estimator_terms(u, x, n, pid, any_pid):
@@ -127,10 +128,11 @@ def estimator_errors(u, x, n, pid, any_pid):
     return np.concatenate((e.o, e.o_prime, e.mu, e.mu_prime))
 
 
-def estimator_step(u, x, p, h, n, pid, any_pid):
+def estimator_step(u, x, h, n, pid, any_pid):
     """The belief after one Euler step of eq. (8), as the reference estimator's _update."""
     belief, tau_inv, errors = _estimator_terms(u, x, n, pid, any_pid)
     p_sense = u[3 * n : 5 * n]
+    p = u[6 * n :]
     kappa_mu = p[:n]
     precisions = Precisions(p_sense[:n], p_sense[n:], p[n : 2 * n], p[2 * n : 3 * n])
     rate = belief_rate(errors, precisions, belief, tau_inv, kappa_mu)
@@ -145,11 +147,12 @@ def estimator_step(u, x, p, h, n, pid, any_pid):
     return new
 
 
-def controller_step(u, p, h, n):
+def controller_step(u, h, n):
     """[a after one Euler step of eq. (10) and the clip; 1 where the clip acted], or an
     empty vector when an input is not finite (the block then names the port)."""
-    if not np.isfinite(u).all():
+    if not np.isfinite(u[: 7 * n]).all():
         return np.empty(0)
+    p = u[8 * n :]
     o, o_prime = u[:n], u[n : 2 * n]
     belief = Belief(u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n : 5 * n])
     p_sense = u[5 * n : 7 * n]
@@ -163,8 +166,9 @@ def controller_step(u, p, h, n):
     return np.concatenate((clipped, flags))
 
 
-def learner_step(u, x, p, h, n, pid, any_pid, learn_precision, learn_tau, log_det):
+def learner_step(u, x, h, n, pid, any_pid, learn_precision, learn_tau, log_det):
     """[Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after one Euler step of eq. (12)–(13) and the projections."""
+    p = u[8 * n :]
     o, o_prime = u[:n], u[n : 2 * n]
     belief = Belief(u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n : 5 * n])
     mu_d = u[5 * n : 6 * n]

@@ -238,7 +238,7 @@ def TorqueLimiter_(T):
             """Float: the next state [torque; counts] from the kernel, no cache entry."""
             request = self._request.Eval(context)
             new = compiled.torque_limit_step(
-                request, context.get_discrete_state(self._xd).get_value(), self._step, self._effort, self._n
+                request, context.get_discrete_state_vector().get_value(), self._step, self._effort, self._n
             )
             if new.size == 0:
                 self._limited(context)  # raises, naming the port
@@ -249,7 +249,7 @@ def TorqueLimiter_(T):
 
         def _update(self, context, discrete_state):
             if self._compiled:
-                discrete_state.get_mutable_vector(self._xd).set_value(self._next_state(context))
+                discrete_state.set_value(self._next_state(context))  # the only group
                 return EventStatus.Succeeded()
             out, effort_active, rate_active = self._limited_cache.Eval(context)
             n = self._n
