@@ -542,7 +542,7 @@ def all_discrete_state(context):
 
 
 def test_msd_diagram_converts_to_autodiff_and_steps_like_float():
-    aic = build_diagram(load_scenario("msd", ["duration=0.02"]))
+    aic = build_diagram(load_scenario("msd", ["duration=0.02", "blocks=reference"]))
     ad = aic.diagram.ToAutoDiffXd()
     ctx = aic.create_context()
     ad_ctx = ad.CreateDefaultContext()
@@ -570,8 +570,8 @@ def test_msd_diagram_symbolic_conversion():
     only; the blocks' symbolic updates are checked one by one above.
     """
     with pytest.raises(RuntimeError, match="RandomSource"):
-        build_diagram(load_scenario("msd")).diagram.ToSymbolic()
-    symbolic = build_diagram(load_scenario("msd", ["noise_std=0"])).diagram.ToSymbolic()
+        build_diagram(load_scenario("msd", ["blocks=reference"])).diagram.ToSymbolic()
+    symbolic = build_diagram(load_scenario("msd", ["noise_std=0", "blocks=reference"])).diagram.ToSymbolic()
     assert symbolic.GetSubsystemByName("estimator") is not None
 
 

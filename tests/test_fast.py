@@ -112,6 +112,13 @@ def test_fast_blocks_are_chosen_for_float_and_reference_on_request():
         load_scenario("msd", ["blocks=slow"])
 
 
+def test_fast_diagram_does_not_convert_and_says_which_block():
+    """AutoDiffXd and Expression need the reference blocks (blocks: reference)."""
+    diagram = build_diagram(load_scenario("msd", ["noise_std=0"]), loggers=False).diagram
+    with pytest.raises(RuntimeError, match="FastEstimator does not support scalar conversion to type drake::AutoDiffXd"):
+        diagram.ToAutoDiffXd()
+
+
 def test_fast_parameters_change_between_runs_like_the_reference():
     """Gains stay Context parameters: set_parameter on the fast role and on the reference
     block, in built diagrams, gives the same next state."""

@@ -134,7 +134,9 @@ class _EstimatorCore(LeafSystem):
             self.DeclareVectorOutputPort("belief", 3 * n, self._calc_belief, prerequisites_of_calc=deps)
         else:
             self.DeclareStateOutputPort("belief", self._state)
-        self.DeclareVectorOutputPort("prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=deps)
+        self._errors_port = self.DeclareVectorOutputPort(
+            "prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=deps
+        )
         self.DeclareVectorOutputPort("free_energy", 1, self._calc_free_energy, prerequisites_of_calc=deps)
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
 
@@ -144,15 +146,12 @@ class _EstimatorCore(LeafSystem):
     def _calc_belief(self, context, output):
         output.set_value(kernels.estimator_belief(self._u.Eval(context), self._x(context), self._n, self._pid, True))
 
-    def _errors(self, context):
-        return kernels.estimator_errors(self._u.Eval(context), self._x(context), self._n, self._pid, self._any_pid)
-
     def _calc_errors(self, context, output):
-        output.set_value(self._errors(context))
+        output.set_value(kernels.estimator_errors(self._u.Eval(context), self._x(context), self._n, self._pid, self._any_pid))
 
     def _calc_free_energy(self, context, output):
         n = self._n
-        e = self._errors(context)
+        e = self._errors_port.Eval(context)  # cached: logged alongside
         errors = fe.PredictionErrors(e[:n], e[n : 2 * n], e[2 * n : 3 * n], e[3 * n :])
         u = self._u.Eval(context)
         precisions = fe.Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], u[7 * n : 8 * n], u[8 * n :])
