@@ -149,3 +149,26 @@ def test_fast_controller_refuses_non_finite_input():
     controller.GetInputPort("sensory_precision").FixValue(context, np.ones(4))
     with pytest.raises(RuntimeError, match=r"controller: non-finite value on input port\(s\) \['observation'\]"):
         controller.GetOutputPort("actuation").Eval(context)
+
+
+@pytest.mark.parametrize("pid_joints", [None, [False, True, False]])
+def test_fast_updated_belief_is_the_state_its_update_writes(pid_joints):
+    """The optional updated_belief port (for an action reading μ̃_{k+1}) is exactly the next
+    state, and declaring it changes nothing else."""
+    n = 3
+    inputs = {"observation": np.linspace(0.0, 1.0, 2 * n), "target": np.full(n, 0.5),
+              "sensory_precision": np.ones(2 * n), "tau_inverse": np.full(n, 2.0)}
+    steps = []
+    for with_port in (True, False):
+        block = FastEstimator(num_joints=n, kappa_mu=5.0, initial_belief=np.arange(3.0 * n) / 10,
+                              pid_joints=pid_joints, updated_belief_output=with_port)
+        assert block.HasOutputPort("updated_belief") == with_port
+        context = block.CreateDefaultContext()
+        for name, value in inputs.items():
+            block.GetInputPort(name).FixValue(context, value)
+        new = block.EvalUniquePeriodicDiscreteUpdate(context).get_vector(0).CopyToVector()
+        if with_port:
+            assert block.GetOutputPort("updated_belief").Eval(context).tolist() == new.tolist()
+        assert not np.array_equal(new, np.arange(3.0 * n) / 10)
+        steps.append(new)
+    assert steps[0].tolist() == steps[1].tolist()

@@ -123,7 +123,7 @@ class _Role(Diagram):
 
 # ----------------------------------------------------------------------------- estimator
 class _EstimatorCore(LeafSystem):
-    def __init__(self, n, h, initial_belief, pid, log_det):
+    def __init__(self, n, h, initial_belief, pid, log_det, updated_belief_output=False):
         LeafSystem.__init__(self)
         self.set_name("estimator_core")
         self._n, self._h, self._pid, self._any_pid, self._log_det = n, h, pid, bool(pid.any()), log_det
@@ -138,6 +138,12 @@ class _EstimatorCore(LeafSystem):
             "prediction_errors", 4 * n, self._calc_errors, prerequisites_of_calc=deps
         )
         self.DeclareVectorOutputPort("free_energy", 1, self._calc_free_energy, prerequisites_of_calc=deps)
+        self._updated = None
+        if updated_belief_output:
+            # μ̃_{k+1}: the step's Euler update as an output (cached); the update then stores it.
+            self._updated = self.DeclareVectorOutputPort(
+                "updated_belief", 3 * n, self._calc_updated, prerequisites_of_calc=deps
+            )
         self.DeclarePeriodicDiscreteUpdateEvent(h, 0.0, self._update)
 
     def _x(self, context):
@@ -157,8 +163,14 @@ class _EstimatorCore(LeafSystem):
         precisions = fe.Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], u[7 * n : 8 * n], u[8 * n :])
         output.set_value([fe.free_energy(errors, precisions, log_det=self._log_det)])
 
+    def _step(self, context):
+        return kernels.estimator_step(self._u.Eval(context), self._x(context), self._h, self._n, self._pid, self._any_pid)
+
+    def _calc_updated(self, context, output):
+        output.set_value(self._step(context))
+
     def _update(self, context, discrete_state):
-        new = kernels.estimator_step(self._u.Eval(context), self._x(context), self._h, self._n, self._pid, self._any_pid)
+        new = self._step(context) if self._updated is None else self._updated.Eval(context)
         discrete_state.set_value(new)  # the core's only group
 
 
@@ -184,7 +196,10 @@ class FastEstimator(_Role):
 
     Inside: ``inputs`` (C++ Selector stacking the four inputs and ``parameters``:
     ``kappa_mu``, ``sigma_mu_inv``, ``sigma_mu_prime_inv``) → ``estimator_core``
-    (the belief state). ``prior_precision`` comes from the Selector (C++).
+    (the belief state). ``prior_precision`` comes from the Selector (C++). The
+    optional ``updated_belief`` (3n, with ``updated_belief_output=True``) is
+    μ̃_{k+1}, the value the state takes at this step's update (computed once and
+    stored by the update), for an action that reads the updated belief.
     Arguments as for the reference block.
     """
 
@@ -198,6 +213,7 @@ class FastEstimator(_Role):
         sigma_mu_prime_inv=1.0,
         pid_joints=None,
         log_det=True,
+        updated_belief_output=False,
     ):
         Diagram.__init__(self)
         n = int(num_joints)
@@ -214,7 +230,7 @@ class FastEstimator(_Role):
         inputs = names + [("parameters", 3 * n)]
         everything = [(i, 0, size) for i, (_, size) in enumerate(inputs)]
         stack = b.AddNamedSystem("inputs", selector(inputs, [("inputs", everything), ("prior_precision", [(4, n, 2 * n)])]))
-        core = b.AddSystem(_EstimatorCore(n, float(time_step), x0, pid, bool(log_det)))
+        core = b.AddSystem(_EstimatorCore(n, float(time_step), x0, pid, bool(log_det), bool(updated_belief_output)))
         b.Connect(source, stack.get_input_port(4))
         b.Connect(stack.get_output_port(0), core.get_input_port())
         for i, (name, _) in enumerate(names):
@@ -222,6 +238,8 @@ class FastEstimator(_Role):
         for name in ("belief", "prediction_errors", "free_energy"):
             b.ExportOutput(core.GetOutputPort(name), name)
         b.ExportOutput(stack.get_output_port(1), "prior_precision")
+        if updated_belief_output:
+            b.ExportOutput(core.GetOutputPort("updated_belief"), "updated_belief")
         b.BuildInto(self)
 
 
@@ -355,6 +373,7 @@ class FastLearner(_Role):
         - belief
         - target
         - prior_precision
+        - <span style="color:gray">updated_belief</span>
         output_ports:
         - sensory_precision
         - tau_inverse
