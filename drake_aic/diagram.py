@@ -8,11 +8,15 @@
     learner.sensory_precision ─► estimator, controller;  learner.tau_inverse ─► estimator
     estimator.prior_precision ─► learner
 
-Subsystem names: ``plant``, ``sensor``, ``target``, ``estimator``,
+Subsystem names: ``plant``, ``sensor``, ``observation_guard`` (a
+:class:`~drake_aic.finite_guard.FiniteGuard` between the sensor and every block that
+reads the observation), ``target``, ``estimator``,
 ``controller``, ``learner`` (plus ``log_<signal>`` loggers and, for the
 Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
 ``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
-``PidController`` under the name ``controller``, on the same plant and sensor;
+``PidController`` under the name ``controller``, on the same plant and sensor
+(with ``controller: inverse_dynamics`` by Drake's ``InverseDynamicsController``,
+computed torque on a model of the plant);
 with ``controller: none`` there is no controller at all and the plant gets zero
 torque (for the Panda: gravity compensation only), the reference for what the
 plant alone costs.
@@ -22,7 +26,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 from pydrake.common import RandomGenerator
-from pydrake.systems.controllers import PidController
+from pydrake.systems.controllers import InverseDynamicsController, PidController
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import (
     Adder,
@@ -32,6 +36,7 @@ from pydrake.systems.primitives import (
     MatrixGain,
     PassThrough,
     RandomSource,
+    SharedPointerSystem,
     ZeroOrderHold,
 )
 from pydrake.common import RandomDistribution
@@ -40,19 +45,38 @@ from drake_aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.controller import ActiveInferenceController
 from drake_aic.estimator import FreeEnergyEstimator
+from drake_aic.finite_guard import FiniteGuard, observation_labels
 from drake_aic.learner import HyperparameterLearner
 from drake_aic.plants import PlantPorts
 from drake_aic.targets import add_target_source
 
 
 @dataclass
+class StopRequest:
+    """Why a run ends before its duration: a status (``fault_stopped``, ``diverged``, ...;
+    see :data:`drake_aic.simulate.STATUSES`) and a message for ``summary.json``."""
+
+    status: str
+    message: str
+
+
+@dataclass
 class AicDiagram:
-    """A built diagram, its scenario, and handles to what a user logs and tunes."""
+    """A built diagram, its scenario, and handles to what a user logs and tunes.
+
+    ``stop_checks``: callables ``check(root_context)`` that :func:`drake_aic.simulate.simulate`
+    calls after every step (from its Simulator monitor); one that returns a
+    :class:`StopRequest` (e.g. status ``fault_stopped``) ends the run there, its logs
+    saved, and ``None`` lets it go on. Empty by default; a block that decides to stop the
+    run (a fault monitor's safe stop) appends one where it is added to the diagram.
+    """
 
     diagram: Diagram
     scenario: Scenario
     plant_ports: PlantPorts
     loggers: dict = field(default_factory=dict)
+    ghosts: dict = field(default_factory=dict)  # the viewer's ghost plants (goal, belief), when drawn
+    stop_checks: list = field(default_factory=list)
 
     def system(self, name: str):
         return self.diagram.GetSubsystemByName(name)
@@ -119,7 +143,9 @@ def add_plant(builder, scenario: Scenario) -> PlantPorts:
         )
     from drake_aic.plants.panda import add_panda
 
-    return add_panda(builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass)
+    return add_panda(
+        builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass, effects=scenario.franka_effects
+    )
 
 
 def aic_block_classes(scenario: Scenario):
@@ -153,6 +179,7 @@ def add_active_inference(builder, scenario: Scenario, observation, target):
             sigma_mu_prime_inv=s.per_joint("sigma_mu_prime_inv"),
             pid_joints=s.pid_joints,
             log_det=s.log_det_terms,
+            updated_belief_output=s.action_belief == "after_update",
         ),
     )
     controller = builder.AddNamedSystem(
@@ -190,7 +217,9 @@ def add_active_inference(builder, scenario: Scenario, observation, target):
     connect(learner.GetOutputPort("sensory_precision"), estimator.GetInputPort("sensory_precision"))
     connect(learner.GetOutputPort("sensory_precision"), controller.GetInputPort("sensory_precision"))
     connect(learner.GetOutputPort("tau_inverse"), estimator.GetInputPort("tau_inverse"))
-    connect(estimator.GetOutputPort("belief"), controller.GetInputPort("belief"))
+    # The action reads μ̃_k (before_update, the default) or μ̃_{k+1} (after_update, Pezzato's loop).
+    action_belief = "belief" if s.action_belief == "before_update" else "updated_belief"
+    connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
     connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
     connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
     return estimator, controller, learner
@@ -208,16 +237,60 @@ def drake_pid_gains(scenario: Scenario):
     return kp, ki, kd
 
 
+def _add_desired_state(builder, n: int, target):
+    """Adds ``desired_state`` = [μ_d; 0] and returns its output port."""
+    desired = builder.AddNamedSystem("desired_state", MatrixGain(np.vstack([np.eye(n), np.zeros((n, n))])))
+    builder.Connect(target, desired.get_input_port())
+    return desired.get_output_port()
+
+
 def add_drake_pid(builder, scenario: Scenario, observation, target):
     """Adds Drake's ``PidController`` as ``controller``, desired state [μ_d; 0]."""
     n = scenario.num_joints
     kp, ki, kd = drake_pid_gains(scenario)
     pid = builder.AddNamedSystem("controller", PidController(kp=kp, ki=ki, kd=kd))
-    desired = builder.AddNamedSystem("desired_state", MatrixGain(np.vstack([np.eye(n), np.zeros((n, n))])))
-    builder.Connect(target, desired.get_input_port())
-    builder.Connect(desired.get_output_port(), pid.get_input_port_desired_state())
+    builder.Connect(_add_desired_state(builder, n, target), pid.get_input_port_desired_state())
     builder.Connect(observation, pid.get_input_port_estimated_state())
     return pid
+
+
+def inverse_dynamics_model(scenario: Scenario, plant_ports: PlantPorts):
+    """The model the computed-torque controller inverts.
+
+    Panda: the payload-free arm with gravity off, because the robot adds its own gravity
+    compensation to every command (as libfranka users write M(q)·q̈* + c(q, q̇) and leave
+    gravity to the robot); the payload stays unknown, as to the AIC. Mass-spring-damper:
+    the true plant itself (its spring and damper are part of the model).
+    """
+    if scenario.plant != "panda":
+        return plant_ports.plant
+    from drake_aic.plants.panda import make_panda_plant
+
+    model = make_panda_plant(time_step=scenario.time_step)
+    model.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
+    return model
+
+
+def add_inverse_dynamics_controller(builder, scenario: Scenario, plant_ports: PlantPorts, observation, target):
+    """Adds Drake's ``InverseDynamicsController`` (computed torque) as ``controller``.
+
+    τ = M(q)·(kp (μ_d − q) + ki ∫(μ_d − q) dt + kd (0 − q̇)) + c(q, q̇) on
+    :func:`inverse_dynamics_model`, fed the observation, desired state [μ_d; 0]; the gains
+    are the scenario's kp, ki, kd (accelerations: 1/s², 1/s³, 1/s; ki empty = 0).
+    """
+    s, n = scenario, scenario.num_joints
+    kp, kd = s.per_joint("kp"), s.per_joint("kd")
+    ki = s.per_joint("ki") if s.ki else np.zeros(n)
+    model = inverse_dynamics_model(s, plant_ports)
+    controller = builder.AddNamedSystem(
+        "controller", InverseDynamicsController(model, kp=kp, ki=ki, kd=kd, has_reference_acceleration=False)
+    )
+    if model is not plant_ports.plant:
+        # The controller keeps only a pointer to its model: the diagram owns it (as the Panda's nominal plant).
+        builder.AddNamedSystem("controller_model", SharedPointerSystem(model))
+    builder.Connect(_add_desired_state(builder, n, target), controller.get_input_port_desired_state())
+    builder.Connect(observation, controller.get_input_port_estimated_state())
+    return controller
 
 
 def _initialize_pid_integral(aic: AicDiagram, context):
@@ -241,21 +314,41 @@ def _initialize_pid_integral(aic: AicDiagram, context):
     pid_context.get_mutable_continuous_state_vector().SetFromVector(integral)
 
 
+def add_finite_guard(builder, name: str, port, signal: str, labels):
+    """Adds the :class:`FiniteGuard` ``name`` after ``port`` and returns its output port."""
+    guard = builder.AddNamedSystem(name, FiniteGuard(signal=signal, labels=labels))
+    builder.Connect(port, guard.get_input_port())
+    return guard.get_output_port()
+
+
 def _add_zero_action(builder, scenario: Scenario):
     """Adds ``zero_action`` (a zero torque for every joint) and returns its output port."""
     return builder.AddNamedSystem("zero_action", ConstantVectorSource(np.zeros(scenario.num_joints))).get_output_port()
 
 
-def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
-    """Builds the scenario's whole diagram, with loggers sampling every ``log_period``
-    seconds (every control step by default; ``loggers=False`` leaves them out, e.g. for
-    a readable exported diagram)."""
+def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, viewer=None) -> AicDiagram:
+    """Builds the scenario's whole diagram.
+
+    Args:
+        scenario: the experiment.
+        loggers: loggers sampling every ``log_period`` seconds (every control step by
+            default); False leaves them out, e.g. for a readable exported diagram.
+        meshcat: a ``Meshcat`` to draw the run into, with the belief and goal ghosts
+            (:func:`drake_aic.viewer.add_visualization`); None (the default) adds no
+            viewer and no drawing systems.
+        viewer: a :class:`drake_aic.viewer.ViewerConfig` (default: its defaults).
+    """
     s = scenario
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s)
-    observation = add_sensor(builder, plant_ports.state, s)
+    sensed = add_sensor(builder, plant_ports.state, s)
     target = add_target_source(builder, s)
-    signals = {"state": plant_ports.state, "observation": observation, "target": target}
+    signals = {"state": plant_ports.state, "observation": sensed, "target": target}
+    # What the controllers read: the sensed observation, refused if it is not finite.
+    observation = sensed
+    if s.controller != "none":
+        labels = observation_labels(s.num_joints)
+        observation = add_finite_guard(builder, "observation_guard", sensed, "observation", labels)
 
     if s.controller == "aic":
         estimator, controller, learner = add_active_inference(builder, s, observation, target)
@@ -272,6 +365,9 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
         )
     elif s.controller == "none":
         actuation = signals["actuation"] = _add_zero_action(builder, s)
+    elif s.controller == "inverse_dynamics":
+        controller = add_inverse_dynamics_controller(builder, s, plant_ports, observation, target)
+        actuation = signals["actuation"] = controller.get_output_port_control()
     else:
         actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
         signals["actuation"] = actuation
@@ -281,6 +377,12 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
     else:
         builder.Connect(_add_zero_action(builder, s), plant_ports.actuation)
     signals.update(plant_ports.reports)
+    if meshcat is not None:
+        from drake_aic.viewer import ViewerConfig, add_visualization
+
+        ghosts = add_visualization(
+            builder, plant_ports, meshcat, config=viewer or ViewerConfig(), goal=target, belief=signals.get("belief")
+        )
 
     sinks = {}
     for name, port in signals.items() if loggers else ():
@@ -288,4 +390,6 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True) -> AicDiagram:
         sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
     diagram.set_name(f"aic_{s.plant}")
-    return AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks)
+    return AicDiagram(
+        diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks, ghosts=ghosts if meshcat else {}
+    )

@@ -35,6 +35,13 @@ CASES = {
         ["duration=0.3", "initial_action=20", "action_limit=[3, 3, 3, 3, 15, 15, 15]", "kappa_sigma=50", "kappa_tau=10"]
         + LEARN_BOTH,
     ),
+    # Panda: the action reads the updated belief (action_belief: after_update), on the
+    # robot with Franka's imperfections, learning both.
+    "panda_after_update_franka_like": (
+        "panda",
+        ["duration=0.3", "action_belief=after_update", "robot=franka_like", "kappa_sigma=50", "kappa_tau=10"]
+        + LEARN_BOTH,
+    ),
     # Panda with three joints in the PID mode, precisions learned, actions clipped.
     "panda_pid_joints": (
         "panda",
@@ -122,7 +129,7 @@ def test_fast_diagram_does_not_convert_and_says_which_block():
 def test_fast_parameters_change_between_runs_like_the_reference():
     """Gains stay Context parameters: set_parameter on the fast role and on the reference
     block, in built diagrams, gives the same next state."""
-    scenario = load_scenario("msd", ["duration=0.01"] + LEARN_BOTH)
+    scenario = load_scenario("msd", ["duration=0.01", "kappa_sigma=1", "kappa_tau=1"] + LEARN_BOTH)
     out = []
     for blocks in ("fast", "reference"):
         aic = build_diagram(scenario.replace(blocks=blocks), loggers=False)

@@ -177,7 +177,7 @@ class _EstimatorCore(LeafSystem):
 class FastEstimator(_Role):
     """The ``estimator`` for float runs: the reference block's ports and step, one callback a tick.
 
-    Same law as :class:`~drake_aic.estimator.FreeEnergyEstimator` (paper eq. (8)–(9),
+    Same law as :class:`~drake_aic.estimator.FreeEnergyEstimator` (paper eq. (6)–(7),
     corrected), computed by the compiled functions of :mod:`drake_aic.free_energy`.
 
     .. pydrake_system::
@@ -282,7 +282,7 @@ class FastController(_Role):
     """The ``controller`` for float runs: the reference block's ports and step, one callback a tick.
 
     Same law as :class:`~drake_aic.controller.ActiveInferenceController` (paper
-    eq. (10)–(11)): ``actuation`` is a after this step's Euler update and clip,
+    eq. (8)–(9)): ``actuation`` is a after this step's Euler update and clip,
     sent at once; ``clipped_steps`` counts the clipped updates; a non-finite
     input raises RuntimeError naming the port.
 
@@ -362,7 +362,7 @@ class FastLearner(_Role):
     """The ``learner`` for float runs: the reference block's ports and step, one callback a tick.
 
     Same laws as :class:`~drake_aic.learner.HyperparameterLearner` (paper
-    eq. (12)–(13), corrected, with the projections onto [precision_min,
+    eq. (11)–(12), corrected, with the projections onto [precision_min,
     precision_max] and [tau_inv_min, ∞)); with nothing to learn it has no update.
 
     .. pydrake_system::

@@ -129,7 +129,7 @@ def estimator_errors(u, x, n, pid, any_pid):
 
 
 def estimator_step(u, x, h, n, pid, any_pid):
-    """The belief after one Euler step of eq. (8), as the reference estimator's _update."""
+    """The belief after one Euler step of eq. (6), as the reference estimator's _update."""
     belief, tau_inv, errors = _estimator_terms(u, x, n, pid, any_pid)
     p_sense = u[3 * n : 5 * n]
     p = u[6 * n :]
@@ -148,7 +148,7 @@ def estimator_step(u, x, h, n, pid, any_pid):
 
 
 def controller_step(u, h, n):
-    """[a after one Euler step of eq. (10) and the clip; 1 where the clip acted], or an
+    """[a after one Euler step of eq. (8) and the clip; 1 where the clip acted], or an
     empty vector when an input is not finite (the block then names the port)."""
     if not np.isfinite(u[: 7 * n]).all():
         return np.empty(0)
@@ -167,7 +167,7 @@ def controller_step(u, h, n):
 
 
 def learner_step(u, x, h, n, pid, any_pid, learn_precision, learn_tau, log_det):
-    """[Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after one Euler step of eq. (12)–(13) and the projections."""
+    """[Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after one Euler step of eq. (11)–(12) and the projections."""
     p = u[8 * n :]
     o, o_prime = u[:n], u[n : 2 * n]
     belief = Belief(u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n : 5 * n])
