@@ -65,7 +65,6 @@ JOINTS = (1, 7, 21, 63)
 PRODUCER = {"belief": "estimator", "prior_precision": "estimator", "sensory_precision": "learner",
             "tau_inverse": "learner", "actuation": "controller"}
 SWEEP_KEEP = ("t", "q", "target")  # the arrays each sweep run brings back
-PID_FALLBACK = ["controller=pid", "kp=10", "ki=3", "kd=5"]
 # Item 1's ratios of wall times, taken per repeat: {key: (numerator, denominator)}; the
 # logged run's ratio (logged_over_d_ratio) is taken against (d) of the same length.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
@@ -138,18 +137,13 @@ def machine() -> dict:
 
 # ---------------------------------------------------------------------------- scenarios
 def pid_overrides() -> tuple:
-    """Overrides of the tuned full PID (``tuning.pid3`` of the last reproduce), and their source."""
-    from drake_aic.experiments.panda import RESULTS_JSON
+    """The tuned full PID scenario (the shipped plan's ``tuned_scales.pid3``), and its source."""
+    from drake_aic.experiments.panda import tuned_scenario
 
-    path = os.path.join(os.path.dirname(__file__), os.pardir, "docs", "results", RESULTS_JSON)
-    try:
-        with open(path) as f:
-            return json.load(f)["tuning"]["pid3"]["key"].split("|"), f"docs/results/{RESULTS_JSON}: tuning.pid3"
-    except (OSError, KeyError, ValueError):
-        return PID_FALLBACK, "fallback kp = 10, ki = 3, kd = 5 (no tuned gains found)"
+    return tuned_scenario("pid3"), "drake_aic/experiments/plans/panda.yaml: tuned_scales.pid3"
 
 
-def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
+def panda_variants(duration: float, pid, logged_duration: float) -> dict:
     """Item 1: {name: (what, scenario, loggers)}; the logged run is ``logged_duration`` long
     (the shortest growth run, so logging's cost costs the benchmark little time)."""
     from drake_aic.experiments.panda import demo_scenario
@@ -159,7 +153,7 @@ def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
         "a_none": ("plant + gravity compensation, zero controller torque",
                    load_scenario("panda", ["controller=none"]).replace(duration=duration), False),
         "b_drake_pid": ("plant + gravity compensation + Drake's C++ PidController",
-                        load_scenario("panda", pid).replace(duration=duration), False),
+                        pid.replace(duration=duration), False),
         "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
         "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
         "d_aic_learning_reference": ("(d) with the reference blocks (blocks: reference)",
@@ -171,11 +165,11 @@ def panda_variants(duration: float, pid: list, logged_duration: float) -> dict:
 
 def table_i_scenarios(duration: float, runs: int) -> list:
     """Table I's runs (each Σ_μ⁻¹ without, then with updates), the first ``runs`` of them."""
-    from drake_aic.experiments.panda import SIGMA_MU_INV, demo_scenario
+    from drake_aic.experiments.panda import PAPER_TABLE_I, demo_scenario
 
     learning = demo_scenario()
-    pairs = [(load_scenario("panda", [f"sigma_mu_inv={s!r}"]), learning.replace(sigma_mu_inv=[s]))
-             for s in SIGMA_MU_INV]
+    pairs = [(load_scenario("panda", sigma_mu_inv=[s]), learning.replace(sigma_mu_inv=[s]))
+             for s in PAPER_TABLE_I]
     return [s.replace(duration=duration) for pair in pairs for s in pair][:runs]
 
 
@@ -522,7 +516,7 @@ def measure_memory(settings: Settings) -> dict:
 # ---------------------------------------------------------------------------- sweep
 def measure_sweep(settings: Settings) -> dict:
     """Item 5: Table I through simulate_many on 1 worker and on every core."""
-    from drake_aic.simulate import simulate_many
+    from drake_aic.sweep import simulate_many
 
     scenarios = table_i_scenarios(settings.sweep_duration_s, settings.sweep_runs)
     cores = os.cpu_count() or 1
@@ -909,9 +903,23 @@ def report_markdown(r: dict, figure: str) -> str:
     parts += _report_diagram_cost(r["diagram_cost"]) + _report_blocks(r["block_cost"]) + _report_memory(r["memory"])
     parts += _report_growth(r["growth"], figure) + _report_sweep(r["sweep"]) + _report_profile(r["profile"])
     parts += _report_cold_start(r["cold_start"])
+    if "stability" in r:
+        st = r["stability"]
+        parts += ["## Stability maps (`drake-aic stability`)",
+                  f"One linearization of the Panda loop ({st['panda_states']} states, build and AutoDiffXd conversion "
+                  f"included): {st['panda_linearization_s']:.3f} s (median of 5). A {st['map_points']}-point map on "
+                  f"{st['map_workers']} processes, pool start included: {st['map_wall_s']:.1f} s "
+                  f"({st['map_s_per_point']:.3f} s per point)."]
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
+
+
+def measure_stability(settings: Settings) -> dict:
+    """One linearization of the Panda loop and a 20 × 20 map of it on 2 cores (4 × 4 quick)."""
+    from drake_aic.stability import bench_stability
+
+    return bench_stability(workers=2, size=4 if settings is QUICK else 20)
 
 
 # ---------------------------------------------------------------------------- entry point
@@ -932,6 +940,7 @@ def measure(settings: Settings, quick: bool) -> dict:
     r["sweep"] = phase("sweep", measure_sweep)
     r["profile"] = phase("profile", measure_profile)
     r["cold_start"] = phase("cold_start", measure_cold_start)
+    r["stability"] = phase("stability", measure_stability)
     r["targets"] = evaluate_targets(r)
     return r
 

@@ -1,4 +1,4 @@
-"""The ``drake-aic`` command line: simulate, diagram, reproduce, demo, bench.
+"""The ``drake-aic`` command line: simulate, diagram, sweep, reproduce, demo, bench.
 
 Exit codes: 0 a complete run (or a command that did its work), 1 an internal error (with
 its traceback), 2 a user mistake (one line on stderr naming the file, field or option and
@@ -19,6 +19,7 @@ import warnings
 from drake_aic.config import PLANTS, ScenarioWarning, json_safe, load_scenario
 
 REPO_DIAGRAMS = "diagrams"
+QUICK_DEMO_SECONDS = 3.0  # demo --quick: the first seconds of the pick-and-place
 EXIT_CODES = {"complete": 0, "diverged": 4, "fault_stopped": 5}
 DEMO_FILES = (
     "trajectory.npz", "summary.json", "pick_and_place.png", "panda_diagram.svg", "panda_diagram.dot", "pick_and_place.html"
@@ -129,19 +130,28 @@ def cmd_reproduce(args):
     from drake_aic.outputs import check_out_dir
 
     _as_user_error(check_out_dir, args.out)
+
+    if args.plant == "stability":
+        from drake_aic.experiments.stability import reproduce
+
+        markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "stability.md")
+        reproduce(args.out, markdown)
+        print(f"wrote figures and tables into {args.out} and {markdown}")
+        return
     markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md" if args.plant == "msd" else "results.md")
     if args.plant == "msd":
         from drake_aic.experiments.msd import reproduce
     else:
         from drake_aic.experiments.panda import reproduce
-    reproduce(args.out, markdown)
+    reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
     print(f"wrote figures into {args.out} and {markdown}")
 
 
 def cmd_demo(args):
     """The README's main demo: the Panda pick-and-place with updates (the paper's method)."""
     from drake_aic.diagram import build_diagram
-    from drake_aic.experiments.panda import demo_scenario, plot_pick_and_place
+    from drake_aic.experiments.figures import plot_pick_and_place
+    from drake_aic.experiments.panda import demo_scenario
     from drake_aic.export import export_diagram
     from drake_aic.metrics import mae
     from drake_aic.outputs import check_out_dir, save_npz, start_run_folder, write_atomic
@@ -149,7 +159,9 @@ def cmd_demo(args):
 
     _as_user_error(check_out_dir, args.out)
     scenario = demo_scenario()
-    print("Simulating 30 s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
+    if args.quick:
+        scenario = scenario.replace(duration=QUICK_DEMO_SECONDS)
+    print(f"Simulating {scenario.duration:g} s of Panda pick-and-place with the AIC learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ ...")
     figure = os.path.join(args.out, "pick_and_place.png")
     replay = os.path.join(args.out, "pick_and_place.html")
     with stop_on_signals() as received, tempfile.TemporaryDirectory(prefix="drake-aic-demo-") as staging:
@@ -185,6 +197,39 @@ def cmd_demo(args):
     return _exit_code(run.status, received())
 
 
+def _grid_axis(text: str):
+    """``key=v1,v2,...`` → (key, [typed values]); the values are read once, as a YAML flow list."""
+    from pydrake.common.yaml import yaml_load
+
+    if "=" not in text:
+        raise ValueError(f"--grid: expected key=v1,v2,..., got '{text}'")
+    key, values = text.split("=", 1)
+    try:
+        parsed = yaml_load(data=f"value: [{values}]")["value"]
+    except RuntimeError as e:
+        raise ValueError(f"--grid {key}: '{values}' is not a comma-separated list of values ({e})") from None
+    return key.strip(), parsed
+
+
+def cmd_sweep(args):
+    from drake_aic.sweep import grid, run_sweep
+
+    from drake_aic.outputs import check_out_dir
+
+    axes = dict(_as_user_error(_grid_axis, g) for g in args.grid)
+    if len(axes) != len(args.grid):
+        raise UserError("--grid: each key may be given once")
+    base = _as_user_error(load_scenario, args.scenario, args.set, config_file=args.config)
+    points = _as_user_error(grid, base, axes, zip_axes=args.zip, seeds=args.seeds)
+    _as_user_error(check_out_dir, args.out)
+    result = run_sweep(points, args.out, scheduler=args.scheduler, workers=args.workers,
+                       keep_trajectory="trajectory" in args.keep, force=args.force)
+    counts = result["status"].value_counts().to_dict() if len(result) else {}
+    print(f"{len(result)} runs ({', '.join(f'{v} {k}' for k, v in counts.items())}); "
+          f"wrote {os.path.join(args.out, 'results.parquet')} and {os.path.join(args.out, 'results.csv')}")
+    return 0 if counts.get("complete", 0) == len(result) else 1
+
+
 def cmd_bench(args):
     from drake_aic.bench import main as bench_main
     from drake_aic.outputs import check_out_dir
@@ -192,6 +237,30 @@ def cmd_bench(args):
     if args.out is not None:
         _as_user_error(check_out_dir, args.out)
     return bench_main(out_dir=args.out, report=args.report, quick=args.quick, check=args.check)
+
+
+def cmd_stability(args):
+    """The closed loop linearized at the goal over a grid: table, eigenvalues, heatmaps."""
+    from drake_aic import stability as st
+
+    from drake_aic.outputs import check_out_dir
+
+    base = _scenario(args)
+    grid = _as_user_error(st.parse_grid, args.grid)
+    _as_user_error(check_out_dir, args.out)
+    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=args.workers, eigenvalues=True)
+    written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
+    written += st.write_maps(rows, grid, args.out, title=args.plant)
+    print(f"{st.LEARNER_NOTE}; {st.LIMITS_NOTE}")
+    for r in rows[:20]:
+        varied = ", ".join(f"{k} = {r[k]:g}" for k in grid)
+        print(
+            f"{varied or args.plant}: ρ = {r['spectral_radius']:.6f} ({'stable' if r['stable'] else 'UNSTABLE'}), "
+            f"slowest mode {r['slowest_rate']:+.3f} 1/s at {r['slowest_frequency_hz']:.2f} Hz (joint {r['slowest_dominant_joint']})"
+        )
+    if len(rows) > 20:
+        print(f"... {len(rows) - 20} more rows")
+    print("wrote " + ", ".join(written))
 
 
 class _Parser(argparse.ArgumentParser):
@@ -239,15 +308,46 @@ def build_parser():
     p.add_argument("--max-depth", type=_depth, default=1, help="subdiagram depth to expand (default 1)")
     p.set_defaults(func=cmd_diagram)
 
-    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd) or tables (panda)")
-    p.add_argument("plant", choices=list(PLANTS))
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda) or the stability maps")
+    p.add_argument("plant", choices=list(PLANTS) + ["stability"])
     p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md)")
+    p.add_argument("--quick", action="store_true", help="short runs and small grids to check the pipeline (not the results)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
     p.set_defaults(func=cmd_reproduce)
+
+    p = sub.add_parser("stability", help="the closed loop linearized at the goal: spectral radius over a grid")
+    scenario_args(p)
+    p.add_argument(
+        "--grid", action="append", default=[], metavar="KEY=V1,V2,...",
+        help="values of one scenario field (repeat for more axes; the first two are the heatmap's)",
+    )
+    p.add_argument("--workers", type=int, default=2, help="processes for the linearizations (default 2)")
+    p.add_argument("--out", required=True, help="folder for stability.csv, eigenvalues.csv and the heatmaps")
+    p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
     p.add_argument("--out", default="out/demo", help="output folder (a previous demo in it is replaced)")
     quiet_arg(p)
+    p.add_argument("--quick", action="store_true", help=f"only the first {QUICK_DEMO_SECONDS:g} s (a check, not the demo)")
     p.set_defaults(func=cmd_demo)
+
+    p = sub.add_parser("sweep", help="run a grid of scenarios on Dask; write DIR/results.parquet and results.csv")
+    p.add_argument("scenario", help="a shipped scenario (msd, panda) or a YAML file")
+    p.add_argument("--config", help="YAML file whose fields override the scenario")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one field (YAML value)")
+    p.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
+                   help="an axis of the sweep (values as YAML: 1,2,.inf or [1,2],[3,4]); several multiply")
+    p.add_argument("--zip", action="store_true", help="take the i-th value of every --grid together instead of all combinations")
+    p.add_argument("--seeds", type=int, default=None, metavar="N", help="repeat every point with seed 0 ... N-1")
+    p.add_argument("--out", required=True, help="output folder (runs/, results.parquet, results.csv)")
+    p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
+                   help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
+    p.add_argument("--workers", type=int, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    p.add_argument("--keep", action="append", default=[], choices=["trajectory"], help="also write runs/<id>.npz")
+    p.add_argument("--force", action="store_true", help="rerun runs already in --out")
+    p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
     p.add_argument("--quick", action="store_true", help="short runs, few repeats (indicative figures, under a minute)")

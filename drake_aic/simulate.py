@@ -53,7 +53,7 @@ from drake_aic.finite_guard import NonFiniteSignal
 
 STATUSES = ("complete", "diverged", "interrupted", "fault_stopped")
 __all__ = ["STATUSES", "Run", "RunTooLarge", "StopRequest", "check_run_size", "collect", "log_bytes",
-           "progress_bar", "simulate", "simulate_many", "stop_on_signals", "summarize"]
+           "progress_bar", "simulate", "stop_on_signals", "summarize"]
 RUN_FILES = ("trajectory.npz", "summary.json")
 GIB = 2**30
 
@@ -442,53 +442,3 @@ def _diverged_or_raise(aic, context, initial: dict, error: RuntimeError) -> Stop
     where = f"{first[1]} is non-finite at t = {first[0]:.6g} s" if first else f"the state of {', '.join(states)} is non-finite"
     reason = str(error).splitlines()[0] if str(error) else type(error).__name__
     return StopRequest("diverged", f"{where}; then {reason}")
-
-
-def _simulate_keeping(scenario: Scenario, keep) -> Run:
-    run = simulate(scenario)
-    if keep is not None:
-        run.data = {name: run.data[name] for name in keep}
-    return run
-
-
-def simulate_many(scenarios, max_workers: int | None = None, *, keep=None) -> list[Run]:
-    """simulate() over many scenarios on ``max_workers`` lanes (default: one per core).
-
-    This process is one lane (a thread that simulates here) and every other lane is a
-    worker process ('spawn' start, one Drake per process), so the first runs start at
-    once instead of waiting for workers to import Drake. Each lane takes the next
-    scenario as soon as it finishes one; results come back in the order given.
-    ``keep`` names the arrays each Run brings back (default: all of them); a sweep that
-    needs only some of them saves moving every log between processes. Summaries are
-    always complete.
-    """
-    from functools import partial
-
-    scenarios = list(scenarios)
-    run_one = partial(_simulate_keeping, keep=None if keep is None else tuple(keep))
-    lanes = min(max_workers or os.cpu_count() or 1, len(scenarios))
-    if lanes <= 1:
-        return [run_one(s) for s in scenarios]
-    import multiprocessing
-    from concurrent.futures import FIRST_COMPLETED, ProcessPoolExecutor, ThreadPoolExecutor, wait
-
-    results = [None] * len(scenarios)
-    todo = iter(enumerate(scenarios))
-    running = {}  # future -> (index, the executor it ran on)
-    spawn = multiprocessing.get_context("spawn")
-    with ThreadPoolExecutor(1) as here, ProcessPoolExecutor(lanes - 1, mp_context=spawn) as workers:
-
-        def start(executor):
-            job = next(todo, None)
-            if job is not None:
-                running[executor.submit(run_one, job[1])] = (job[0], executor)
-
-        for executor in [here] + [workers] * (lanes - 1):
-            start(executor)
-        while running:
-            finished, _ = wait(running, return_when=FIRST_COMPLETED)
-            for future in finished:
-                index, executor = running.pop(future)
-                results[index] = future.result()
-                start(executor)
-    return results

@@ -9,123 +9,22 @@ beside that folder. Every number in the report comes from these runs.
 import argparse
 import os
 
-import matplotlib
+import numpy as np
 
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+from drake_aic.config import load_scenario
+from drake_aic.experiments.figures import plot_control, plot_estimation, plot_learning, plot_pid_limit
+from drake_aic.experiments.plans import load_plan
+from drake_aic.experiments.report import render
+from drake_aic.sweep import Runner, simulate_many
 
-from drake_aic.config import load_scenario  # noqa: E402
-from drake_aic.simulate import simulate_many  # noqa: E402
-
-ESTIMATION_TAU_INV = (0.1, 1.0, 8.0)  # paper Fig. 2
-CONTROL_TAU_INV = (0.5, 1.0, 2.0, 3.0, 5.0)  # paper Fig. 3 ("several values")
-SIGMA_MU_INV = (0.1, 0.5, 1.0)  # Σ_μ⁻¹ raised until it oscillates (Σ_μ'⁻¹ = 0.5 fixed), Fig. 4–5
-SWEEP_CASES = (0.5, 1.0)  # the oscillating Σ_μ⁻¹ cases the learning rates are chosen on
-SWEEP_RATES = (0.1, 1.0, 5.0, 20.0)  # candidate κ_σ and κ_τ (1/s)
-# The τ⁻¹ → ∞ limit against Drake's PidController. The default gains make the PI loop
-# unstable on this plant (see docs/msd.md), so this experiment lowers Σ_o⁻¹ (ki = 10) and
-# κ_μ (so the explicit belief update stays stable: h κ_μ β² (Σ_μ⁻¹ + Σ_μ'⁻¹) < 1 at β = 100),
-# and turns off noise and clipping to compare like with like.
-PID_LIMIT_TAU_INV = (3.0, 10.0, 30.0, 100.0)
-PID_LIMIT_SETTINGS = dict(sigma_o_inv=0.02, kappa_mu=0.1, noise_std=0.0, action_limit=float("inf"))
-
-
-def _scenario(**changes):
-    return load_scenario("msd", **changes)
-
-
-def _fmt(x, digits=3):
-    return "∞" if x == float("inf") else f"{x:.{digits}f}"
-
-
-def _row(label, summary):
-    s = summary
-    return (
-        f"| {label} | {_fmt(s['mae'])} | {_fmt(s['overshoot'])} | {_fmt(s['settling_time'], 2)} "
-        f"| {_fmt(s['final_error'], 4)} | {s['clipped_steps']} |"
-    )
-
-
-_HEADER = "| case | MAE (m) | overshoot (fraction of step) | settling time, 2 % (s) | final error (m) | clipped steps |\n|---|---|---|---|---|---|"
-
-
-def _axes_labels(ax, ylabel="position (m)"):
-    ax.set_xlabel("time (s)")
-    ax.set_ylabel(ylabel)
-    ax.grid(alpha=0.3)
-    ax.legend(fontsize=8)
-
-
-def _save(fig, path):
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
-def _target(ax, run):
-    ax.plot(run.data["t"], run.data["target"][0], "k--", lw=1.2, label="target $\\mu_d$")
-
-
-def plot_estimation(runs, path):
-    fig, ax = plt.subplots(figsize=(7, 4))
-    # The paper's colours: τ⁻¹ = 0.1 red, 8 green, the true position blue dashed.
-    for tau, run, color in zip(ESTIMATION_TAU_INV, runs, ("tab:red", "tab:orange", "tab:green")):
-        ax.plot(run.data["t"], run.data["belief"][0], color=color, label=f"belief $\\mu$, $\\tau^{{-1}}$ = {tau:g}")
-    ax.plot(runs[0].data["t"], runs[0].data["q"][0], "--", color="tab:blue", lw=1.5, label="true position $x$")
-    _target(ax, runs[0])
-    ax.set_title("Estimation only (no action): higher $\\tau^{-1}$, more bias toward the target")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_control(runs, path):
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for tau, run in zip(CONTROL_TAU_INV, runs):
-        ax.plot(run.data["t"], run.data["q"][0], label=f"$x$, $\\tau^{{-1}}$ = {tau:g}")
-    _target(ax, runs[0])
-    ax.set_title("Control: higher $\\tau^{-1}$, more aggressive control and overshoot")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_pid_limit(runs, path):
-    """x(t) for growing τ⁻¹, the PID mode, and Drake's PidController with the equivalent gains."""
-    fig, ax = plt.subplots(figsize=(7, 4))
-    for tau, run in zip(PID_LIMIT_TAU_INV, runs):
-        ax.plot(run.data["t"], run.data["q"][0], label=f"AIC, $\\tau^{{-1}}$ = {tau:g}")
-    ax.plot(runs[-2].data["t"], runs[-2].data["q"][0], color="k", lw=2.5, alpha=0.4, label="AIC, $\\tau^{-1}$ = ∞ (PID mode)")
-    ax.plot(runs[-1].data["t"], runs[-1].data["q"][0], "m:", lw=1.5, label="Drake PidController (kp = κ_a Σ_o'⁻¹, ki = κ_a Σ_o⁻¹)")
-    _target(ax, runs[0])
-    ax.set_title("The τ⁻¹ → ∞ limit is Drake's PI controller")
-    _axes_labels(ax)
-    _save(fig, path)
-
-
-def plot_learning(fixed, learned, what, kappa, path):
-    """Three panels: x without learning, x with learning, the learned hyperparameters."""
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4))
-    for s_mu, run in zip(SIGMA_MU_INV, fixed):
-        axes[0].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-    for s_mu, run in zip(SIGMA_MU_INV, learned):
-        axes[1].plot(run.data["t"], run.data["q"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-    for ax in axes[:2]:
-        _target(ax, fixed[0])
-        _axes_labels(ax)
-    axes[0].set_title("no learning")
-    if what == "sensory_precision":
-        axes[1].set_title(f"learning $\\Sigma_o^{{-1}}, \\Sigma_{{o'}}^{{-1}}$ ($\\kappa_\\sigma$ = {kappa:g}/s)")
-        for s_mu, run in zip(SIGMA_MU_INV, learned):
-            line = axes[2].plot(run.data["t"], run.data["sensory_precision"][0], label=f"$\\Sigma_o^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-            axes[2].plot(run.data["t"], run.data["sensory_precision"][1], ":", color=line[0].get_color(), label=f"$\\Sigma_{{o'}}^{{-1}}$, $\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-        _axes_labels(axes[2], "learned precision")
-    else:
-        axes[1].set_title(f"learning $\\tau^{{-1}}$ ($\\kappa_\\tau$ = {kappa:g}/s)")
-        for s_mu, run in zip(SIGMA_MU_INV, learned):
-            axes[2].plot(run.data["t"], run.data["tau_inverse"][0], label=f"$\\Sigma_\\mu^{{-1}}$ = {s_mu:g}")
-        _axes_labels(axes[2], "learned $\\tau^{-1}$")
-    axes[2].set_title("learned hyperparameters")
-    _save(fig, path)
+PLAN = load_plan("msd")
+ESTIMATION_TAU_INV = tuple(PLAN["estimation_tau_inv"])
+CONTROL_TAU_INV = tuple(PLAN["control_tau_inv"])
+SIGMA_MU_INV = tuple(PLAN["sigma_mu_inv"])
+SWEEP_CASES = tuple(PLAN["sweep_cases"])
+SWEEP_RATES = tuple(PLAN["sweep_rates"])
+PID_LIMIT_TAU_INV = tuple(PLAN["pid_limit_tau_inv"])
+PID_LIMIT_SETTINGS = dict(PLAN["pid_limit_settings"])
 
 
 def _choose_rate(sweep_runs):
@@ -134,8 +33,20 @@ def _choose_rate(sweep_runs):
     return SWEEP_RATES[int(np.argmin(means))], means
 
 
-def reproduce(out_dir: str, markdown_path: str) -> None:
+def reproduce(out_dir: str, markdown_path: str, *, workers=None, scheduler=None, quick: bool = False) -> None:
+    """Runs every experiment of the plan on the sweep runner, writes the PNGs into
+    ``out_dir`` and the report ``markdown_path``; ``quick`` runs the plan's short runs."""
     os.makedirs(out_dir, exist_ok=True)
+    with Runner(scheduler, workers) as runner:
+        _reproduce(out_dir, markdown_path, runner, quick)
+
+
+def _reproduce(out_dir, markdown_path, runner, quick):
+    common = PLAN["quick"] if quick else {}
+
+    def _scenario(**changes):
+        return load_scenario("msd", **{**common, **changes})
+
     plan = {}
     plan["estimation"] = [_scenario(tau_inv=t, close_loop=False) for t in ESTIMATION_TAU_INV]
     plan["control"] = [_scenario(tau_inv=t) for t in CONTROL_TAU_INV]
@@ -150,7 +61,7 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         ]
     keys = list(plan)
     flat = [s for k in keys for s in plan[k]]
-    runs_flat = simulate_many(flat)
+    runs_flat = simulate_many(flat, runner=runner)
     runs, i = {}, 0
     for k in keys:
         runs[k] = runs_flat[i : i + len(plan[k])]
@@ -167,7 +78,7 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         what: [_scenario(sigma_mu_inv=s, learn=[what], **{rate: chosen[what]}) for s in SIGMA_MU_INV]
         for what, rate in (("sensory_precision", "kappa_sigma"), ("tau", "kappa_tau"))
     }
-    learned_flat = simulate_many(learned_plan["sensory_precision"] + learned_plan["tau"])
+    learned_flat = simulate_many(learned_plan["sensory_precision"] + learned_plan["tau"], runner=runner)
     learned = {"sensory_precision": learned_flat[: len(SIGMA_MU_INV)], "tau": learned_flat[len(SIGMA_MU_INV) :]}
 
     figures = {
@@ -177,186 +88,77 @@ def reproduce(out_dir: str, markdown_path: str) -> None:
         "tau": "msd_learning_tau.png",
         "pid_limit": "msd_pid_limit.png",
     }
-    plot_pid_limit(runs["pid_limit"], os.path.join(out_dir, figures["pid_limit"]))
-    plot_estimation(runs["estimation"], os.path.join(out_dir, figures["estimation"]))
-    plot_control(runs["control"], os.path.join(out_dir, figures["control"]))
+    plot_pid_limit(PID_LIMIT_TAU_INV, runs["pid_limit"], os.path.join(out_dir, figures["pid_limit"]))
+    plot_estimation(ESTIMATION_TAU_INV, runs["estimation"], os.path.join(out_dir, figures["estimation"]))
+    plot_control(CONTROL_TAU_INV, runs["control"], os.path.join(out_dir, figures["control"]))
     for what in ("sensory_precision", "tau"):
-        plot_learning(runs["fixed"], learned[what], what, chosen[what], os.path.join(out_dir, figures[what]))
+        plot_learning(SIGMA_MU_INV, runs["fixed"], learned[what], what, chosen[what],
+                      os.path.join(out_dir, figures[what]))
 
     rel = os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path)) or ".")
-    _write_markdown(markdown_path, rel, figures, runs, learned, chosen, sweeps)
+    _write_markdown(markdown_path, rel, figures, runs, learned, chosen, sweeps, quick)
 
 
 def _bias(run):
     return float(np.mean(np.abs(run.data["belief"][0] - run.data["q"][0])))
 
 
-def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps):
+def _write_markdown(path, rel, figures, runs, learned, chosen, sweeps, quick=False):
+    """docs/msd.md from templates/msd.md: the numbers and the facts its sentences depend on."""
     base = runs["control"][0].scenario
-    lines = [
-        "# Mass-spring-damper: the paper's running example",
-        "",
-        "Written by `drake-aic reproduce msd --out docs/figures` from its own runs; do not edit by hand.",
-        "",
-        f"Plant ẍ = a − {base.msd.stiffness:g}·x − {base.msd.damping:g}·ẋ (m = {base.msd.mass:g} kg), "
-        f"x(0) = {base.initial_position[0]:g} m, ẋ(0) = {base.initial_velocity[0]:g} m/s, "
-        f"belief μ(0) = {base.initial_mu[0]:g}, μ'(0) = {base.initial_mu_prime[0]:g}, target {base.target[0]:g} m, "
-        f"h = {base.time_step * 1000:g} ms, {base.duration:g} s, κ_μ = {base.kappa_mu[0]:g}/s, κ_a = {base.kappa_a[0]:g}/s, "
-        f"Σ_μ⁻¹ = {base.sigma_mu_inv[0]:g}, Σ_μ'⁻¹ = {base.sigma_mu_prime_inv[0]:g}, Σ_o⁻¹ = {base.sigma_o_inv[0]:g}, "
-        f"Σ_o'⁻¹ = {base.sigma_o_prime_inv[0]:g}, |a| ≤ {base.action_limit[0]:g} N, sensor noise std {base.noise_std[0]:g} "
-        "(drake_aic/scenarios/msd.yaml). The μ' update includes the −κ_μ Σ_μ⁻¹ ε_μ term that the authors' "
-        "published script omits. Metrics are measured on the true position x.",
-        "",
-        "## Estimation only (Fig. 2 of the paper)",
-        "",
-        f"![estimation]({rel}/{figures['estimation']})",
-        "",
-        "| τ⁻¹ | mean \\|μ − x\\| (m) |",
-        "|---|---|",
-    ]
     biases = [_bias(r) for r in runs["estimation"]]
-    for tau, b in zip(ESTIMATION_TAU_INV, biases):
-        lines.append(f"| {tau:g} | {b:.3f} |")
-    grows = all(a < b for a, b in zip(biases, biases[1:]))
-    lines += [
-        "",
-        "The bias toward the target " + ("grows with τ⁻¹, as in the paper." if grows else "does **not** grow monotonically with τ⁻¹ here, unlike the paper."),
-        "",
-        "## Control for several τ⁻¹ (Fig. 3)",
-        "",
-        f"![control]({rel}/{figures['control']})",
-        "",
-        _HEADER,
-    ]
-    for tau, r in zip(CONTROL_TAU_INV, runs["control"]):
-        lines.append(_row(f"τ⁻¹ = {tau:g}", r.summary))
     over = [r.summary["overshoot"] for r in runs["control"]]
     peak = int(np.argmax(over))
-    lines += [""]
-    if peak == len(over) - 1:
-        lines.append("Overshoot grows with τ⁻¹ over the whole range, as in the paper.")
-    else:
-        lines.append(
-            f"Overshoot grows with τ⁻¹ up to τ⁻¹ = {CONTROL_TAU_INV[peak]:g}, as in the paper; beyond it the action "
-            f"hits its ±{base.action_limit[0]:g} N limit (see the clipped steps), which caps the overshoot, and the "
-            "response keeps oscillating instead of settling. The paper's figure does not say whether its action "
-            "was clipped; the authors' script clips at the same ±50 N."
-        )
-    lines += [
-        "",
-        "In the τ⁻¹ → ∞ limit the controller is a PI controller with kp = κ_a Σ_o'⁻¹ = "
-        f"{base.kappa_a[0] * base.sigma_o_prime_inv[0]:g} and ki = κ_a Σ_o⁻¹ = {base.kappa_a[0] * base.sigma_o_inv[0]:g}. "
-        "On this nearly undamped plant that loop is unstable (the characteristic polynomial "
-        f"s³ + {base.msd.damping:g}s² + {base.msd.stiffness + base.kappa_a[0] * base.sigma_o_prime_inv[0]:g}s + "
-        f"{base.kappa_a[0] * base.sigma_o_inv[0]:g} fails Routh's test): the finite-τ belief dynamics are what "
-        "damp the AIC at these gains.",
-        "",
-    ]
     pid = runs["pid_limit"]
     limit_run, drake_run = pid[-2], pid[-1]
-    ref = limit_run.scenario
-    lines += [
-        "## The PID limit, continuously",
-        "",
-        f"![pid limit]({rel}/{figures['pid_limit']})",
-        "",
-        f"Settings changed for this comparison only: Σ_o⁻¹ = {ref.sigma_o_inv[0]:g} (so the PI loop, ki = "
-        f"{ref.kappa_a[0] * ref.sigma_o_inv[0]:g}, is stable on this plant), κ_μ = {ref.kappa_mu[0]:g}/s (so the "
-        "explicit belief update stays stable at large τ⁻¹), no noise, no action limit.",
-        "",
-        "| τ⁻¹ | max \\|x_τ − x_PID mode\\| (m) |",
-        "|---|---|",
-    ]
     gaps = [float(np.max(np.abs(r.data["q"] - limit_run.data["q"]))) for r in pid[:-2]]
-    for tau, gap in zip(PID_LIMIT_TAU_INV, gaps):
-        lines.append(f"| {tau:g} | {gap:.4f} |")
-    to_drake = float(np.max(np.abs(limit_run.data["q"] - drake_run.data["q"])))
-    shrinking = all(a > b for a, b in zip(gaps, gaps[1:]))
-    lines += [
-        "",
-        ("The gap to the limit shrinks as τ⁻¹ grows. " if shrinking else "The gap to the limit does **not** shrink monotonically. ")
-        + f"The PID mode (`tau_inv: .inf`) and Drake's `PidController` with kp = κ_a Σ_o'⁻¹, ki = κ_a Σ_o⁻¹ and "
-        f"kd = 0 differ by at most {to_drake:.1e} m over the run.",
-        "",
-    ]
-    names = {"sensory_precision": ("Σ_o⁻¹ and Σ_o'⁻¹", "κ_σ"), "tau": ("τ⁻¹", "κ_τ")}
+    ref = limit_run.scenario
+    names = {"sensory_precision": ("Σ_o⁻¹ and Σ_o'⁻¹", "κ_σ", "Fig. 4"), "tau": ("τ⁻¹", "κ_τ", "Fig. 5")}
+    learning = []
     for what in ("sensory_precision", "tau"):
-        label, kappa = names[what]
+        label, kappa, fig_no = names[what]
         per_rate, means = sweeps[what]
-        fig_no = "Fig. 4" if what == "sensory_precision" else "Fig. 5"
-        lines += [
-            f"## Learning {label} ({fig_no})",
-            "",
-            f"Σ_μ'⁻¹ = {base.sigma_mu_prime_inv[0]:g} fixed and Σ_μ⁻¹ raised until the response oscillates.",
-            "",
-            f"![learning {what}]({rel}/{figures[what]})",
-            "",
-            f"The paper gives no learning rate. {kappa} was chosen by this sweep: each candidate on the "
-            f"oscillating cases Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in SWEEP_CASES)}}}, the lowest mean MAE wins.",
-            "",
-            f"| {kappa} (1/s) | " + " | ".join(f"MAE, Σ_μ⁻¹ = {c:g}" for c in SWEEP_CASES) + " | mean MAE |",
-            "|---|" + "---|" * (len(SWEEP_CASES) + 1),
-        ]
-        for k, runs_k, m in zip(SWEEP_RATES, per_rate, means):
-            mark = " (chosen)" if k == chosen[what] else ""
-            lines.append(f"| {k:g}{mark} | " + " | ".join(f"{r.summary['mae']:.3f}" for r in runs_k) + f" | {m:.3f} |")
-        lines += ["", f"With {kappa} = {chosen[what]:g}/s:", "", _HEADER]
-        better = 0
-        for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what]):
-            lines.append(_row(f"Σ_μ⁻¹ = {s_mu:g}, fixed", fixed.summary))
-            lines.append(_row(f"Σ_μ⁻¹ = {s_mu:g}, learning {label}", lrn.summary))
-            better += lrn.summary["mae"] < fixed.summary["mae"]
-        oscillating = [
-            s_mu for s_mu, fixed in zip(SIGMA_MU_INV, runs["fixed"]) if fixed.summary["settling_time"] == float("inf")
-        ]
-        settled = [
-            s_mu
-            for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what])
-            if fixed.summary["settling_time"] == float("inf") and lrn.summary["settling_time"] < float("inf")
-        ]
-        lines += [
-            "",
-            f"Learning {label} lowered the MAE in {better} of {len(SIGMA_MU_INV)} cases. Without learning the "
-            f"response does not settle for Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in oscillating)}}}; with learning "
-            + (
-                f"it settles for Σ_μ⁻¹ ∈ {{{', '.join(f'{c:g}' for c in settled)}}}."
-                if settled
-                else "it still does not settle in any of them."
-            ),
-            "",
-        ]
-        if what == "tau":
-            for s_mu, fixed, lrn in zip(SIGMA_MU_INV, runs["fixed"], learned[what]):
-                if fixed.summary["settling_time"] == float("inf") and lrn.summary["settling_time"] == float("inf"):
-                    tau = lrn.data["tau_inverse"][0]
-                    lines += [
-                        f"The paper finds that learning τ⁻¹ alone is enough to remove the oscillations. Here, for "
-                        f"Σ_μ⁻¹ = {s_mu:g}, it is not: τ⁻¹ falls from {tau[0]:g} to {tau[-1]:.2f} (bound "
-                        f"{base.tau_inv_min[0]:g}) but the loop keeps oscillating against the action limit "
-                        f"({lrn.summary['clipped_steps']} clipped steps).",
-                        "",
-                    ]
-        if what == "sensory_precision":
-            p_end = [float(r.data["sensory_precision"][0, -1]) for r in learned[what]]
-            lines += [
-                "The learned precisions do not converge to the sensor noise: with small prediction errors "
-                "Ṗ = κ_σ/(2P) − κ_σ ε²/2 keeps them growing (Σ_o⁻¹ at the end: "
-                + ", ".join(f"{p:.2f}" for p in p_end)
-                + f"; upper bound {base.precision_max[0]:g}), which raises the controller's gains κ_a Σ_o⁻¹ — "
-                "the paper's remark that the precisions lose their physical meaning.",
-                "",
-            ]
+        cases = list(zip(SIGMA_MU_INV, [r.summary for r in runs["fixed"]], [r.summary for r in learned[what]]))
+        inf = float("inf")
+        learning.append(dict(
+            what=what, label=label, kappa=kappa, fig_no=fig_no, figure=figures[what], chosen=chosen[what],
+            sweep=[(k, [r.summary["mae"] for r in runs_k], m) for k, runs_k, m in zip(SWEEP_RATES, per_rate, means)],
+            cases=cases,
+            better=sum(lrn["mae"] < fixed["mae"] for _, fixed, lrn in cases),
+            oscillating=[s for s, fixed, _ in cases if fixed["settling_time"] == inf],
+            settled=[s for s, fixed, lrn in cases if fixed["settling_time"] == inf and lrn["settling_time"] < inf],
+            still_oscillating=[
+                (s, float(r.data["tau_inverse"][0][0]), float(r.data["tau_inverse"][0][-1]), r.summary["clipped_steps"])
+                for s, fixed, r in zip(SIGMA_MU_INV, runs["fixed"], learned[what])
+                if what == "tau" and fixed.summary["settling_time"] == inf and r.summary["settling_time"] == inf
+            ],
+            precision_end=[float(r.data["sensory_precision"][0, -1]) for r in learned[what]]
+            if what == "sensory_precision" else [],
+        ))
+    text = render(
+        "msd.md", quick=quick, b=base, rel=rel, figures=figures,
+        estimation=list(zip(ESTIMATION_TAU_INV, biases)), bias_grows=all(a < b for a, b in zip(biases, biases[1:])),
+        control=[(t, r.summary) for t, r in zip(CONTROL_TAU_INV, runs["control"])],
+        overshoot_peak=None if peak == len(over) - 1 else CONTROL_TAU_INV[peak],
+        kp=base.kappa_a[0] * base.sigma_o_prime_inv[0], ki=base.kappa_a[0] * base.sigma_o_inv[0],
+        pid=dict(sigma_o_inv=ref.sigma_o_inv[0], ki=ref.kappa_a[0] * ref.sigma_o_inv[0], kappa_mu=ref.kappa_mu[0],
+                 gaps=list(zip(PID_LIMIT_TAU_INV, gaps)), shrinking=all(a > b for a, b in zip(gaps, gaps[1:])),
+                 to_drake=float(np.max(np.abs(limit_run.data["q"] - drake_run.data["q"])))),
+        sweep_cases=SWEEP_CASES, learning=learning,
+    )
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     with open(path, "w") as f:
-        f.write("\n".join(lines) + "\n")
+        f.write(text)
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--out", default="docs/figures")
     parser.add_argument("--markdown", default=None)
+    parser.add_argument("--quick", action="store_true", help="short runs to check the pipeline (not the results)")
     args = parser.parse_args(argv)
-    reproduce(args.out, args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md"))
+    reproduce(args.out, args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md"),
+              quick=args.quick)
 
 
 if __name__ == "__main__":
