@@ -910,6 +910,10 @@ def report_markdown(r: dict, figure: str) -> str:
                   f"included): {st['panda_linearization_s']:.3f} s (median of 5). A {st['map_points']}-point map on "
                   f"{st['map_workers']} processes, pool start included: {st['map_wall_s']:.1f} s "
                   f"({st['map_s_per_point']:.3f} s per point)."]
+    if "soak" in r:  # the soak of drake_aic/soak.py; its figure sits beside growth.png
+        from drake_aic.soak import soak_markdown
+
+        parts.append(soak_markdown(r["soak"], os.path.join(os.path.dirname(figure), "soak.png")))
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
@@ -953,6 +957,10 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     report = report or os.path.join(out_dir, "benchmarks.md")
     start = time.perf_counter()
     r = {"command": command, **measure(QUICK if quick else FULL, quick)}
+    from drake_aic.soak import soak
+
+    print("bench: soak ...", file=sys.stderr, flush=True)
+    r["soak"] = soak(out_dir, minutes=0.25 if quick else 10.0)
     r["bench_wall_s"] = time.perf_counter() - start
     os.makedirs(out_dir, exist_ok=True)
     os.makedirs(os.path.dirname(os.path.abspath(report)), exist_ok=True)
