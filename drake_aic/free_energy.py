@@ -4,7 +4,10 @@ Everything here is per joint (all covariance matrices are diagonal), acts
 elementwise on numpy arrays, and is generic over the scalar type: the same
 functions run on ``float`` arrays, on arrays of ``AutoDiffXd`` and on arrays of
 ``symbolic.Expression``. The three Drake blocks (estimator, controller,
-learner) call these functions and contain no math of their own.
+learner) call these functions and contain no math of their own; the fast float
+blocks call the same functions compiled by numba (:mod:`drake_aic.fast.compiled`),
+so everything here must stay within what numba compiles: numpy calls on float
+arrays, the named tuples below, no keyword-only arguments.
 
 Notation (P = Σ⁻¹ is a precision, β = τ⁻¹; paper §III-B, eq. (5); equation numbers are those of the paper's LaTeX source)::
 
@@ -92,7 +95,7 @@ def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionEr
     )
 
 
-def free_energy(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
+def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (5), up to its constant.
 
     With ``log_det=False`` the ln P terms are dropped, as in the baseline AIC
@@ -121,7 +124,7 @@ def gradient_action(errors: PredictionErrors, precisions: Precisions):
     return precisions.o * errors.o + precisions.o_prime * errors.o_prime
 
 
-def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions, *, log_det: bool = True):
+def gradient_sensory_precision(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """(∂F/∂P_o, ∂F/∂P_o') = ½(ε² − 1/P) per diagonal element (eq. (11))."""
     if log_det:
         return (
@@ -151,7 +154,7 @@ def action_rate(errors: PredictionErrors, precisions: Precisions, kappa_a):
     return -kappa_a * gradient_action(errors, precisions)
 
 
-def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kappa_sigma, *, log_det: bool = True):
+def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kappa_sigma, log_det: bool = True):
     """(dP_o/dt, dP_o'/dt) = −κ_σ ∂F/∂P (eq. (11))."""
     g_o, g_op = gradient_sensory_precision(errors, precisions, log_det=log_det)
     return -kappa_sigma * g_o, -kappa_sigma * g_op

@@ -95,6 +95,7 @@ def linearization_scenario(scenario: Scenario, goal=None) -> Scenario:
     goal = scenario.per_joint("target") if goal is None else np.asarray(goal, float)
     g = goal.tolist()
     return scenario.replace(
+        blocks="reference",  # the TemplateSystem blocks: ToAutoDiffXd needs them
         task="step",
         target=g,
         noise_std=[0.0],
