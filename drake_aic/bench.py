@@ -910,6 +910,16 @@ def report_markdown(r: dict, figure: str) -> str:
                   f"included): {st['panda_linearization_s']:.3f} s (median of 5). A {st['map_points']}-point map on "
                   f"{st['map_workers']} processes, pool start included: {st['map_wall_s']:.1f} s "
                   f"({st['map_s_per_point']:.3f} s per point)."]
+    if "geometry" in r:
+        g = r["geometry"]
+        parts += ["## What the Panda's meshes cost a step",
+                  "Plant + gravity compensation with zero torque and no viewer, µs a step. A simulated run has no "
+                  "geometry unless it is watched (then its visual meshes), so it costs what the plant did before "
+                  "it had meshes; the collision meshes serve SceneGraph's queries (`add_panda(..., "
+                  "geometry=\"collision\")`). "
+                  f"No SceneGraph: {_spread(g['none'])}; visual meshes: {_spread(g['visual'])} "
+                  f"({_spread(g['visual_over_none'])}×); visual and collision meshes: {_spread(g['collision'])} "
+                  f"({_spread(g['collision_over_none'])}×)."]
     if "soak" in r:  # the soak of drake_aic/soak.py; its figure sits beside growth.png
         from drake_aic.soak import soak_markdown
 
@@ -917,6 +927,35 @@ def report_markdown(r: dict, figure: str) -> str:
     parts += ["## Targets", "The blocks target uses the raw wired-together figure (not net of the floor)."
               + (" Quick figures are indicative only." if r["quick"] else ""), targets_table(r["targets"])]
     return "\n\n".join(parts) + "\n"
+
+
+def measure_geometry(settings: Settings) -> dict:
+    """What the Panda's registered meshes cost a step, viewer or not: plant + gravity
+    compensation with zero torque and no viewer, with collision meshes, with visual meshes
+    only (what a watched run has), and without a SceneGraph (every unwatched run): wall
+    time of ``AdvanceTo`` per step, interleaved repeats."""
+    from pydrake.systems.framework import DiagramBuilder
+
+    from drake_aic.plants.panda import add_panda
+
+    steps = int(round(settings.duration_s / H))
+
+    def simulator(geometry: str):
+        builder = DiagramBuilder()
+        ports = add_panda(builder, time_step=H, geometry=geometry)
+        zero = builder.AddSystem(ConstantVectorSource(np.zeros(7)))
+        builder.Connect(zero.get_output_port(), ports.actuation)
+        sim = Simulator(builder.Build())
+        sim.Initialize()
+        return sim
+
+    sims = {name: simulator(name) for name in ("collision", "visual", "none")}
+    trials = {k: (lambda s=s: _timed(s.AdvanceTo, s.get_context().get_time() + steps * H)) for k, s in sims.items()}
+    times = _interleaved(trials, settings.repeats)
+    out = {k: _stats(np.asarray(v) / steps * 1e6) for k, v in times.items()}
+    for name in ("collision", "visual"):
+        out[f"{name}_over_none"] = _stats(np.asarray(times[name]) / np.asarray(times["none"]))
+    return out
 
 
 def measure_stability(settings: Settings) -> dict:
@@ -945,6 +984,7 @@ def measure(settings: Settings, quick: bool) -> dict:
     r["profile"] = phase("profile", measure_profile)
     r["cold_start"] = phase("cold_start", measure_cold_start)
     r["stability"] = phase("stability", measure_stability)
+    r["geometry"] = phase("geometry", measure_geometry)
     r["targets"] = evaluate_targets(r)
     return r
 

@@ -144,18 +144,23 @@ def add_sensor(builder, state_port, scenario: Scenario):
     return sensor.get_output_port()
 
 
-def add_plant(builder, scenario: Scenario) -> PlantPorts:
+def add_plant(builder, scenario: Scenario, *, drawn: bool = False) -> PlantPorts:
+    """Adds the scenario's plant. ``drawn``: register its visual geometry (a viewer needs
+    it); otherwise it has none, which keeps SceneGraph out of every step (the Panda's
+    collision meshes are for SceneGraph's queries: ``add_panda(..., geometry="collision")``)."""
     if scenario.plant == "msd":
         from drake_aic.plants.msd import add_mass_spring_damper
 
         m = scenario.msd
         return add_mass_spring_damper(
-            builder, mass=m.mass, stiffness=m.stiffness, damping=m.damping, time_step=scenario.time_step
+            builder, mass=m.mass, stiffness=m.stiffness, damping=m.damping, time_step=scenario.time_step,
+            geometry=drawn,
         )
     from drake_aic.plants.panda import add_panda
 
     return add_panda(
-        builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass, effects=scenario.franka_effects
+        builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass, effects=scenario.franka_effects,
+        geometry="visual" if drawn else "none",
     )
 
 
@@ -393,7 +398,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
     """
     s = scenario
     builder = DiagramBuilder()
-    plant_ports = add_plant(builder, s)
+    plant_ports = add_plant(builder, s, drawn=meshcat is not None)
     sensed = add_sensor(builder, plant_ports.state, s)
     target = add_target_source(builder, s)
     # What the controllers read: the sensed observation, through the fault layer when the

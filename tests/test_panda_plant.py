@@ -140,7 +140,7 @@ def test_plant_matches_the_stored_reference_model():
 
 def _panda_with_geometry():
     builder = DiagramBuilder()
-    ports = add_panda(builder)
+    ports = add_panda(builder, geometry="collision")
     diagram = builder.Build()
     return diagram, ports, diagram.GetSubsystemByName("scene_graph")
 
@@ -166,6 +166,20 @@ def test_geometry_is_registered_and_filtered_as_the_srdf_says():
     # The nominal plant of the gravity compensation has no geometry and is owned by the diagram.
     assert diagram.HasSubsystemNamed("nominal_plant")
     assert not make_panda_plant().geometry_source_is_registered()
+
+
+def test_geometry_levels():
+    """none: no SceneGraph; visual: the meshes drawn, nothing for queries; collision: both."""
+    for level, drawn, collides in (("none", False, False), ("visual", True, False), ("collision", True, True)):
+        builder = DiagramBuilder()
+        ports = add_panda(builder, geometry=level)
+        diagram = builder.Build()
+        assert diagram.HasSubsystemNamed("scene_graph") == drawn == (ports.scene_graph is not None), level
+        hand = ports.plant.GetBodyByName("panda_hand")
+        assert bool(ports.plant.GetVisualGeometriesForBody(hand)) == drawn, level
+        assert bool(ports.plant.GetCollisionGeometriesForBody(hand)) == collides, level
+    with pytest.raises(ValueError, match="geometry: 'meshes' is unknown"):
+        add_panda(DiagramBuilder(), geometry="meshes")
 
 
 def test_no_task_goal_puts_the_arm_in_self_collision():

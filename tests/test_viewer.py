@@ -24,8 +24,11 @@ def test_local_meshcat_leaves_the_network_policy_as_it_was(meshcat):
     assert meshcat.web_url().startswith("http://localhost:")
 
 
-def test_watching_changes_nothing_in_the_run(meshcat):
-    scenario = load_scenario("msd", ["duration=1", "tau_inv=3"])
+@pytest.mark.parametrize("plant, seconds", [("msd", 1.0), ("panda", 0.3)])
+def test_watching_changes_nothing_in_the_run(meshcat, plant, seconds):
+    """A watched run has the plant's visual geometry and the ghosts; an unwatched one has no
+    geometry at all (no SceneGraph work per step). Every logged value is the same."""
+    scenario = load_scenario(plant, [f"duration={seconds}", "tau_inv=3"])
     plain = simulate(scenario)
     watched = simulate(scenario, meshcat=meshcat, viewer=ViewerConfig(realtime_rate=0.0))
     assert plain.data.keys() == watched.data.keys()

@@ -14,6 +14,9 @@ reads:
   prismatic finger joints turned ``fixed`` (the controlled arm has exactly 7 DoF;
   the fingers' masses stay on the hand), and the ROS ``<safety_controller>`` soft
   limits dropped (Drake ignores them, with a warning).
+* ``panda_visual.urdf``: the same without collision geometry, for a plant that is
+  drawn but needs no contact queries (each step of a plant with proximity geometry
+  pays for SceneGraph's collision queries).
 * ``panda_ghost.urdf``: visual geometry only, drawn with the coarse collision meshes
   (about 150 vertices a link, against tens of thousands), for the translucent belief
   and goal arms drawn beside the real one: they stay light in a Meshcat replay.
@@ -41,7 +44,7 @@ __all__ = ["PACKAGE", "cache_root", "panda_description", "panda_source_dir"]
 PACKAGE = "drake_aic_panda"
 
 # Bump when the conversion's output changes, so old caches are not reused.
-_FORMAT = "obj2"
+_FORMAT = "obj3"
 _DISTRIBUTION = "example-robot-data"
 _SOURCE_RELATIVE = Path("cmeel.prefix/share/example-robot-data/robots/panda_description")
 _SOURCE_PACKAGE = "package://example-robot-data/robots/panda_description/meshes/"
@@ -153,6 +156,10 @@ def _convert(source: Path, out: Path) -> None:
     _fix_fingers(urdf)
     _drop_safety_controllers(urdf)
     urdf.write(out / "panda.urdf", encoding="unicode", xml_declaration=True)
+    for link in urdf.getroot().iter("link"):
+        for collision in link.findall("collision"):
+            link.remove(collision)
+    urdf.write(out / "panda_visual.urdf", encoding="unicode", xml_declaration=True)
     ghost = ET.parse(source / "urdf" / "panda.urdf")
     for link in ghost.getroot().iter("link"):
         for visual in link.findall("visual"):

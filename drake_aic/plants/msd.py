@@ -27,33 +27,40 @@ BLOCK_SIZE = 0.1  # m, edge of the drawn block
 _RAIL = (-1.0, 2.0)  # m, the drawn rail's extent along x
 
 
-def _add_slider(plant: MultibodyPlant, mass: float, damping: float, model=None, rgba=(0.8, 0.25, 0.2, 1.0)):
+def _add_slider(plant: MultibodyPlant, mass: float, damping: float, model=None, rgba=(0.8, 0.25, 0.2, 1.0),
+                drawn: bool = True):
     """Adds the block on its prismatic joint (and its drawn block) to ``plant``."""
     model = default_model_instance() if model is None else model
     body = plant.AddRigidBody("mass", model, SpatialInertia.SolidSphereWithMass(mass, 0.05))
     joint = plant.AddJoint(
         PrismaticJoint("x", plant.world_frame(), body.body_frame(), [1.0, 0.0, 0.0], damping=damping)
     )
-    if plant.geometry_source_is_registered():
+    if drawn and plant.geometry_source_is_registered():
         plant.RegisterVisualGeometry(body, RigidTransform(), Box(*(3 * [BLOCK_SIZE])), "block", list(rgba))
     return body, joint
 
 
-def add_mass_spring_damper(builder, *, mass=1.0, stiffness=1.0, damping=0.1, time_step=1e-3) -> PlantPorts:
-    """Adds the plant (subsystem ``plant``, with its ``scene_graph``) and returns its ports."""
+def add_mass_spring_damper(
+    builder, *, mass=1.0, stiffness=1.0, damping=0.1, time_step=1e-3, geometry: bool = True
+) -> PlantPorts:
+    """Adds the plant (subsystem ``plant``, with its ``scene_graph`` and the drawn block,
+    rail and wall unless ``geometry`` is False) and returns its ports."""
     plant, scene_graph = AddMultibodyPlant(
         MultibodyPlantConfig(time_step=time_step, use_sampled_output_ports=False), builder
     )
     plant.set_name("plant")
-    _, joint = _add_slider(plant, mass, damping)
+    if not geometry:  # a SceneGraph with nothing registered, as before the plant was drawn
+        scene_graph = None
+    _, joint = _add_slider(plant, mass, damping, drawn=geometry)
     plant.AddForceElement(PrismaticSpring(joint, nominal_position=0.0, stiffness=stiffness))
     plant.AddJointActuator("a", joint)
-    world = plant.world_body()
-    length = _RAIL[1] - _RAIL[0]
-    rail_at = RigidTransform([0.5 * (_RAIL[0] + _RAIL[1]), 0.0, -0.5 * BLOCK_SIZE - 0.01])
-    plant.RegisterVisualGeometry(world, rail_at, Box(length, 0.04, 0.02), "rail", [0.6, 0.6, 0.6, 1.0])
-    wall_at = RigidTransform([WALL_X - 0.01, 0.0, 0.0])
-    plant.RegisterVisualGeometry(world, wall_at, Box(0.02, 0.3, 0.3), "wall", [0.4, 0.4, 0.4, 1.0])
+    if geometry:
+        world = plant.world_body()
+        length = _RAIL[1] - _RAIL[0]
+        rail_at = RigidTransform([0.5 * (_RAIL[0] + _RAIL[1]), 0.0, -0.5 * BLOCK_SIZE - 0.01])
+        plant.RegisterVisualGeometry(world, rail_at, Box(length, 0.04, 0.02), "rail", [0.6, 0.6, 0.6, 1.0])
+        wall_at = RigidTransform([WALL_X - 0.01, 0.0, 0.0])
+        plant.RegisterVisualGeometry(world, wall_at, Box(0.02, 0.3, 0.3), "wall", [0.4, 0.4, 0.4, 1.0])
     plant.Finalize()
     return PlantPorts(
         plant=plant,
@@ -61,8 +68,9 @@ def add_mass_spring_damper(builder, *, mass=1.0, stiffness=1.0, damping=0.1, tim
         state=plant.get_state_output_port(),
         num_joints=1,
         scene_graph=scene_graph,
-        make_ghost=make_msd_ghost,
-        draw_extras=lambda builder, meshcat, period: _add_spring_drawer(builder, plant, meshcat, period),
+        make_ghost=make_msd_ghost if geometry else None,
+        draw_extras=(lambda builder, meshcat, period: _add_spring_drawer(builder, plant, meshcat, period))
+        if geometry else None,
     )
 
 

@@ -102,6 +102,7 @@ __all__ = [
     "PANDA_JOINT_NAMES",
     "PANDA_MAX_PAYLOAD",
     "PAYLOAD_OFFSET_IN_FLANGE",
+    "GEOMETRY",
     "add_panda",
     "make_panda_ghost",
     "make_panda_plant",
@@ -182,8 +183,14 @@ def _check_payload(payload_mass) -> float:
     return m
 
 
+#: What a Panda plant registers with SceneGraph: nothing (no SceneGraph), its visual
+#: meshes (to be drawn), or visual and collision meshes (SceneGraph's queries and contact).
+GEOMETRY = ("none", "visual", "collision")
+
+
 def make_panda_plant(
-    *, time_step: float = 1e-3, payload_mass: float = 0.0, builder: DiagramBuilder | None = None
+    *, time_step: float = 1e-3, payload_mass: float = 0.0, builder: DiagramBuilder | None = None,
+    geometry: str = "collision",
 ) -> MultibodyPlant:
     """Builds the finalized 7-DoF Panda MultibodyPlant (discrete), with Drake's Parser.
 
@@ -191,10 +198,14 @@ def make_panda_plant(
         time_step: the plant's discrete period (s), > 0.
         payload_mass: mass (kg) of a payload welded at the hand's TCP, in
             [0, 3]; 0 adds no payload body.
-        builder: if given, the plant and a SceneGraph are added to it with
-            ``AddMultibodyPlant`` (names ``plant``, ``scene_graph``) and the meshes
-            are registered (visual and collision, SRDF collision filters applied);
-            without one the plant has no geometry.
+        builder: if given, the plant is added to it (name ``plant``), with a
+            SceneGraph (``scene_graph``, via ``AddMultibodyPlant``) unless
+            ``geometry`` is ``none``; without one the plant has no geometry.
+        geometry: with a builder, one of :data:`GEOMETRY`: ``collision`` registers
+            the visual and the collision meshes (SRDF collision filters applied),
+            ``visual`` the visual meshes only, ``none`` no SceneGraph at all. The
+            dynamics are the same in free space; each step of a plant with collision
+            geometry pays for SceneGraph's contact queries (``drake-aic bench``).
 
     Returns:
         The finalized plant: nq = nv = 7, 7 JointActuators with effort limits
@@ -205,15 +216,19 @@ def make_panda_plant(
     """
     h = check_time_step(time_step)
     m = _check_payload(payload_mass)
+    if geometry not in GEOMETRY:
+        raise ValueError(f"geometry: '{geometry}' is unknown; allowed: {list(GEOMETRY)}")
     # Live (unsampled) output ports: every block and the plant read the same pre-step state at t_k.
     config = MultibodyPlantConfig(time_step=h, use_sampled_output_ports=False)
     scene_graph = None
-    if builder is not None:
+    if builder is not None and geometry != "none":
         plant, scene_graph = AddMultibodyPlant(config, builder)
     else:
         plant = MultibodyPlant(time_step=h)
         ApplyMultibodyPlantConfig(config, plant)
-    model = _add_panda_model(plant)
+        if builder is not None:
+            builder.AddNamedSystem("plant", plant)
+    model = _add_panda_model(plant, "panda_visual.urdf" if geometry == "visual" else "panda.urdf")
     for name, limit, q_home in zip(PANDA_JOINT_NAMES, PANDA_EFFORT_LIMITS, PANDA_HOME):
         joint = plant.GetJointByName(name, model)
         joint.set_default_angle(float(q_home))
@@ -228,7 +243,7 @@ def make_panda_plant(
                 payload, RigidTransform(), Sphere(_PAYLOAD_DRAWN_RADIUS), "payload", [1.0, 0.55, 0.0, 1.0]
             )
     plant.Finalize()
-    if scene_graph is not None:
+    if scene_graph is not None and geometry == "collision":
         _filter_srdf_collisions(plant, scene_graph, model)
     if not plant.num_positions() == plant.num_velocities() == plant.num_actuators() == 7:
         raise RuntimeError(f"expected a 7-DoF Panda from {panda_urdf_path()}, got nq = {plant.num_positions()}")
@@ -265,6 +280,7 @@ def add_panda(
     payload_mass: float = 0.0,
     initial_torque=None,
     effects: FrankaEffects = IDEAL,
+    geometry: str = "visual",
 ) -> PlantPorts:
     """Adds the Panda with gravity compensation and Franka's torque limits to ``builder``.
 
@@ -290,6 +306,9 @@ def add_panda(
             (``torque_filter``, ``command_delay`` before ``torque_sum``;
             ``joint_friction`` on the plant) and change the compensation's
             model, see :mod:`drake_aic.plants.franka_effects`.
+        geometry: what the plant registers with SceneGraph (:data:`GEOMETRY`):
+            ``visual`` (the default: it can be drawn), ``collision`` (also the
+            collision meshes, for SceneGraph's queries and contact) or ``none``.
 
     Returns:
         PlantPorts with ``actuation`` = the controller-torque input (7): the
@@ -300,7 +319,7 @@ def add_panda(
     """
     h = check_time_step(time_step)
     _check_payload(payload_mass)
-    plant = make_panda_plant(time_step=h, payload_mass=payload_mass, builder=builder)
+    plant = make_panda_plant(time_step=h, payload_mass=payload_mass, builder=builder, geometry=geometry)
     # --- the real robot's imperfections (franka_effects.py): the compensation's model ...
     nominal = compensation_model(make_panda_plant(time_step=h, payload_mass=0.0), effects)
     n = plant.num_actuators()
@@ -337,9 +356,9 @@ def add_panda(
         actuation=command_input if command_input is not None else torque_sum.get_input_port(0),
         state=plant.get_state_output_port(),
         num_joints=n,
-        scene_graph=builder.GetSubsystemByName("scene_graph"),
-        make_ghost=make_panda_ghost,
-        draw_extras=_set_camera,
+        scene_graph=builder.GetSubsystemByName("scene_graph") if geometry != "none" else None,
+        make_ghost=make_panda_ghost if geometry != "none" else None,
+        draw_extras=_set_camera if geometry != "none" else None,
         reports={
             "torque_limit_counts": limiter.get_limit_counts_output_port(),
             "torque_command": limiter.get_torque_output_port(),
