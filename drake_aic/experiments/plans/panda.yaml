@@ -75,7 +75,7 @@ chosen:
   kappa_sigma: 1.0
   kappa_tau: 0.01
 tuned_scales:
-  baseline: 4.709034305843253
+  baseline: 4.6390622712614835
   pid: 1.0
   pd: 1.5493707411987505
   pid3: 1.286435960363536
