@@ -79,7 +79,7 @@ def _learned_path(run):
 def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
     from drake_aic.experiments import msd as msd_experiments
     from drake_aic.experiments import panda as panda_experiments
-    from drake_aic.simulate import simulate_many
+    from drake_aic.sweep import simulate_many
 
     start = time.perf_counter()
     os.makedirs(out_dir, exist_ok=True)
