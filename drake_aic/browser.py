@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import os
 import shutil
+import signal
 import subprocess
 import tempfile
 from pathlib import Path
@@ -20,6 +21,7 @@ _OFFLINE_FLAGS = (
     "--headless",
     "--no-sandbox",  # root in CI; the page is our own file
     "--disable-gpu",
+    "--disable-dev-shm-usage",
     "--use-gl=angle",
     "--use-angle=swiftshader",  # WebGL in software: no GPU here
     "--enable-unsafe-swiftshader",
@@ -83,14 +85,19 @@ def screenshot(
                 f"--screenshot={target}",
                 page.as_uri(),
             ]
+            # A private home, config and cache: nothing shared with another Chromium or run.
+            env = {**os.environ, "HOME": profile, "XDG_CONFIG_HOME": profile, "XDG_CACHE_HOME": profile}
+            process = subprocess.Popen(
+                cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env, start_new_session=True
+            )
             try:
-                done = subprocess.run(
-                    cmd, capture_output=True, text=True, timeout=timeout_s, env={**os.environ, "HOME": profile}
-                )
-            except subprocess.TimeoutExpired:  # subprocess.run has killed it
+                _, stderr = process.communicate(timeout=timeout_s)
+            except subprocess.TimeoutExpired:  # kill its whole process group (GPU, renderer, ...)
+                os.killpg(process.pid, signal.SIGKILL)
+                process.communicate()
                 failures.append(f"no image after {timeout_s:g} s")
                 continue
-        if done.returncode == 0 and target.is_file():
+        if process.returncode == 0 and target.is_file():
             return str(target)
-        failures.append(f"exit {done.returncode}: {done.stderr[-1500:]}")
+        failures.append(f"exit {process.returncode}: {stderr[-1500:]}")
     raise RuntimeError(f"chromium could not render {html} ({attempts} attempts): " + " | ".join(failures))

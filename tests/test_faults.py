@@ -264,3 +264,16 @@ def test_fault_fields_are_validated_with_named_messages(override, message):
 def test_fault_response_needs_the_aic():
     with pytest.raises(ValueError, match="fault_response: 'exclude' needs controller: aic"):
         load_scenario("msd", ["controller=pid", "fault_response=exclude"])
+
+
+def test_the_fault_study_builds_every_case_of_both_plants():
+    """``reproduce faults`` plans 49 runs a plant: every kind with every response and the
+    Drake baseline, and the fault-free seeds; each case is a valid typed scenario."""
+    from drake_aic.experiments import faults as study
+
+    for plant, baseline in (("msd", "pd"), ("panda", "pid")):
+        cases = dict(study.cases(plant))
+        assert len(cases) == 2 + len(study.FAULT_KINDS) * (len(study.RESPONSES) + 1) + len(study.SEEDS) - 1
+        assert cases["nominal pid"].controller == baseline and cases["nominal aic"].fault_monitor
+        assert {s.duration for s in cases.values()} == {study.PLANTS[plant]["duration"]}
+        assert cases["bias exclude"].faults[0].kind == "bias" and cases["bias exclude"].fault_response == "exclude"

@@ -35,7 +35,7 @@ PLANTS = {
         magnitude=dict(nan=0.0, dropout=0.5, stuck=0.0, outlier=0.5, bias=0.2, drift=0.2, noise_burst=0.2),
         # The AIC's equivalent PI gains make this loop unstable (docs/msd.md); a damped PD
         # instead (an integral would start from the AIC's first command and unwind slowly).
-        pid=["controller=pd", "kp=[100.0]", "kd=[20.0]"],
+        pid=dict(controller="pd", kp=[100.0], kd=[20.0]),
         baseline="Drake's PidController as a PD (kp = 100, kd = 20)",
     ),
     "panda": dict(
@@ -53,17 +53,21 @@ PLANTS = {
 KEEP = ("t", "q", "target", "fault_residuals")
 
 
-def _base(plant, overrides=(), **changes):
-    return load_scenario(plant, list(overrides), duration=PLANTS[plant]["duration"], **changes)
+def _base(plant, baseline=None, **changes):
+    """The plant's shipped scenario (or ``baseline``, a Scenario) with the study's duration and ``changes``."""
+    from drake_aic.sweep import apply
+
+    changes = dict(duration=PLANTS[plant]["duration"], **changes)
+    return load_scenario(plant, **changes) if baseline is None else apply(baseline, changes)
 
 
 def _pid(plant):
-    """The Drake baseline's overrides of one plant."""
+    """The Drake baseline of one plant, as a Scenario."""
     if PLANTS[plant]["pid"] is not None:
-        return PLANTS[plant]["pid"]
-    from drake_aic.bench import pid_overrides
+        return load_scenario(plant, **PLANTS[plant]["pid"])
+    from drake_aic.experiments.panda import tuned_scenario
 
-    return pid_overrides()[0]
+    return tuned_scenario("pid3")
 
 
 def _fault(plant, kind):
