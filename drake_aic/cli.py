@@ -204,26 +204,11 @@ def cmd_demo(args):
     return _exit_code(run.status, received())
 
 
-def _grid_axis(text: str):
-    """``key=v1,v2,...`` → (key, [typed values]); the values are read once, as a YAML flow list."""
-    from pydrake.common.yaml import yaml_load
-
-    if "=" not in text:
-        raise ValueError(f"--grid: expected key=v1,v2,..., got '{text}'")
-    key, values = text.split("=", 1)
-    try:
-        parsed = yaml_load(data=f"value: [{values}]")["value"]
-    except RuntimeError as e:
-        raise ValueError(f"--grid {key}: '{values}' is not a comma-separated list of values ({e})") from None
-    return key.strip(), parsed
-
-
 def cmd_sweep(args):
-    from drake_aic.sweep import grid, run_sweep
-
     from drake_aic.outputs import check_out_dir
+    from drake_aic.sweep import grid, parse_grid_axis, run_sweep
 
-    axes = dict(_as_user_error(_grid_axis, g) for g in args.grid)
+    axes = dict(_as_user_error(parse_grid_axis, g) for g in args.grid)
     if len(axes) != len(args.grid):
         raise UserError("--grid: each key may be given once")
     base = _as_user_error(load_scenario, args.scenario, args.set, config_file=args.config)

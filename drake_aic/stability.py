@@ -394,24 +394,21 @@ def replace_field(scenario: Scenario, key: str, value) -> Scenario:
 
 def parse_grid(items) -> dict:
     """``["tau_inv=0.5,1,2", "sigma_mu_inv=0.1,0.5"]`` → {"tau_inv": [0.5, 1.0, 2.0], ...}
-    (each value read as YAML: ``.inf`` allowed)."""
-    from pydrake.common.yaml import yaml_load
+    (the sweep's :func:`~drake_aic.sweep.parse_grid_axis`; a map's values are numbers,
+    ``.inf`` allowed)."""
+    from drake_aic.sweep import parse_grid_axis
 
     grid = {}
     for item in items or []:
-        key, sep, text = item.partition("=")
-        key = key.strip()
-        if not sep or not key or not text.strip():
+        key, values = parse_grid_axis(item)
+        if not key or not values:
             raise ValueError(f"--grid: expected key=v1,v2,..., got '{item}'")
         if key in grid:
             raise ValueError(f"--grid: '{key}' is given twice")
-        values = []
-        for part in text.split(","):
-            value = yaml_load(data=f"value: {part.strip()}")["value"]
+        for value in values:
             if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ValueError(f"--grid: {key} value '{part.strip()}' is not a number; allowed: numbers (.inf for infinity)")
-            values.append(float(value))
-        grid[key] = values
+                raise ValueError(f"--grid: {key} value '{value}' is not a number; allowed: numbers (.inf for infinity)")
+        grid[key] = [float(v) for v in values]
     return grid
 
 

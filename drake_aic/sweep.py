@@ -61,6 +61,21 @@ class Point:
     varied: Mapping[str, Any] = field(default_factory=dict)
 
 
+def parse_grid_axis(text: str):
+    """``key=v1,v2,...`` (a command line's ``--grid``) → (key, [typed values]); the values are
+    read once, as a YAML flow list (``.inf``, names and lists allowed)."""
+    from pydrake.common.yaml import yaml_load
+
+    if "=" not in text:
+        raise ValueError(f"--grid: expected key=v1,v2,..., got '{text}'")
+    key, values = text.split("=", 1)
+    try:
+        parsed = yaml_load(data=f"value: [{values}]")["value"]
+    except RuntimeError as e:
+        raise ValueError(f"--grid {key}: '{values}' is not a comma-separated list of values ({e})") from None
+    return key.strip(), parsed
+
+
 def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
     """``scenario`` with typed ``changes`` (dotted keys for nested fields: ``msd.mass``)
     layered over it and loaded again through the typed loader (validated; a scalar for a

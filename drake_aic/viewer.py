@@ -78,18 +78,17 @@ def add_visualization(builder, plant_ports, meshcat, *, config: ViewerConfig, go
     scene_graph, n = plant_ports.scene_graph, plant_ports.num_joints
     if scene_graph is None or plant_ports.make_ghost is None:
         raise ValueError("this plant has no geometry to draw (PlantPorts.scene_graph / make_ghost are unset)")
-    for name, port, rgba, select in (
-        ("goal", goal, GOAL_RGBA, np.eye(n)),
-        ("belief", belief, BELIEF_RGBA, np.hstack([np.eye(n), np.zeros((n, 2 * n))])),
-    ):
-        if port is None:
+    if belief is not None:  # its joint angles μ: the first n of [μ; μ'; μ'']
+        angles = builder.AddNamedSystem("belief_angles", MatrixGain(np.hstack([np.eye(n), np.zeros((n, 2 * n))])))
+        builder.Connect(belief, angles.get_input_port())
+        belief = angles.get_output_port()
+    for name, angles, rgba in (("goal", goal, GOAL_RGBA), ("belief", belief, BELIEF_RGBA)):
+        if angles is None:
             continue
         ghost = ghosts[name] = plant_ports.make_ghost(scene_graph, name, rgba)
         builder.AddNamedSystem(f"{name}_ghost", SharedPointerSystem(ghost))
-        angles = builder.AddNamedSystem(f"{name}_angles", MatrixGain(select))
         to_pose = builder.AddNamedSystem(f"{name}_to_pose", MultibodyPositionToGeometryPose(ghost))
-        builder.Connect(port, angles.get_input_port())
-        builder.Connect(angles.get_output_port(), to_pose.get_input_port())
+        builder.Connect(angles, to_pose.get_input_port())
         builder.Connect(to_pose.get_output_port(), scene_graph.get_source_pose_port(ghost.get_source_id()))
     params = MeshcatVisualizerParams()
     params.role = Role.kIllustration

@@ -9,6 +9,7 @@ from drake_aic.browser import find_chromium, screenshot
 from drake_aic.config import load_scenario
 from drake_aic.diagram import build_diagram
 from drake_aic.network import local_meshcat
+from drake_aic.plants.panda import CAMERA
 from drake_aic.simulate import simulate
 from drake_aic.targets import PANDA_GOALS
 from drake_aic.viewer import ViewerConfig, simulate_watched
@@ -103,7 +104,7 @@ def test_headless_chromium_draws_the_arm_from_the_replay(panda_replay, tmp_path)
     empty_page = tmp_path / "empty.html"
     empty = local_meshcat()
     empty.SetProperty("/Axes", "visible", False)
-    empty.SetCameraPose([1.15, -0.95, 0.85], [0.3, 0.0, 0.4])  # the Panda's camera (plants/panda.py)
+    empty.SetCameraPose(**CAMERA)  # the Panda's camera
     empty_page.write_text(empty.StaticHtml())
     from PIL import Image
 

@@ -265,9 +265,13 @@ def make_panda_ghost(scene_graph, name: str, rgba) -> MultibodyPlant:
     return plant
 
 
+#: Meshcat's camera for the Panda (m, world frame): the eye at the arm's front right, a
+#: little above the shoulder, looking at the middle of its workspace.
+CAMERA = {"camera_in_world": [1.15, -0.95, 0.85], "target_in_world": [0.3, 0.0, 0.4]}
+
+
 def _set_camera(builder, meshcat, publish_period) -> None:
-    """Looks at the arm from its front right, a little above the shoulder."""
-    meshcat.SetCameraPose([1.15, -0.95, 0.85], [0.3, 0.0, 0.4])
+    meshcat.SetCameraPose(**CAMERA)
 
 
 # ------------------------------------------------------------------------ assembly
