@@ -223,9 +223,19 @@ def cmd_sweep(args):
 
 
 def cmd_bench(args):
-    from drake_aic.bench import main as bench_main
+    from drake_aic.bench.run import main as bench_main
     from drake_aic.outputs import check_out_dir
 
+    if args.render is not None:
+        from drake_aic.bench.report import render_saved
+
+        if args.quick or args.out is not None or args.check:
+            raise UserError("bench --render: only --report goes with it (it measures nothing and writes growth.png "
+                            "beside the file)")
+        if not os.path.isfile(args.render):
+            raise UserError(f"bench --render: no file {args.render}")
+        print(f"wrote {render_saved(args.render, args.report)}")
+        return 0
     if args.out is not None:
         _as_user_error(check_out_dir, args.out)
     return bench_main(out_dir=args.out, report=args.report, quick=args.quick, check=args.check)
@@ -346,6 +356,8 @@ def build_parser():
     p.add_argument("--out", default=None, help="folder for bench.json (default out/bench)")
     p.add_argument("--report", default=None, help="Markdown report (default OUT/benchmarks.md); its plot is OUT/growth.png")
     p.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
+    p.add_argument("--render", default=None, metavar="BENCH_JSON",
+                   help="measure nothing: re-render the report (default beside the file) and growth.png from a saved bench.json")
     p.set_defaults(func=cmd_bench)
     return parser
 

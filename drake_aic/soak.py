@@ -142,21 +142,3 @@ def _plot(data, scenario, slice_times, rss, path):
     fig.tight_layout()
     fig.savefig(path, dpi=100)
     plt.close(fig)
-
-
-def soak_markdown(result: dict, figure: str) -> str:
-    """The bench report's soak section."""
-    r, f = result, result["fault_summary"]
-    return (
-        "## Soak\n\n"
-        f"{r['simulated_s'] / 60:g} simulated minutes of the Panda (`drake_aic/soak.py`): noise "
-        f"{r['noise_std']:g}, {r['faults_injected']} random sensor faults, `fault_response: exclude`, "
-        f"logged every {r['log_period_s']:g} s; {r['wall_s']:.0f} s wall ({r['real_time_factor']:.2f}× real time). "
-        f"Resident memory {r['rss_mib_start']:.0f} → {r['rss_mib_end']:.0f} MiB from the first of 20 slices "
-        f"to the last ({r['rss_growth_mib']:+.1f} MiB, of which the filling logs ({r['log_mib']:.0f} MiB in all) "
-        f"explain all but {r['rss_growth_beyond_logs_mib']:+.1f} MiB); NaN-free logs: {'yes' if r['no_nan'] else 'NO ' + str(r['non_finite_logs'])}; "
-        f"torque within Franka's effort limits: {'yes' if r['torque_within_limits'] else 'NO'} "
-        f"(peak {100 * r['max_torque_fraction']:.0f} % of a limit); detected {f['detected']} of {f['fault_windows']} "
-        f"fault windows, {f['false_alarms']} false alarms; MAE {r['mae_rad']:.4f} rad.\n\n"
-        f"![soak]({figure})"
-    )

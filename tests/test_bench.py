@@ -7,13 +7,18 @@ benchmark's own targets."""
 import json
 import math
 import os
+import pathlib
+import shutil
 
 import numpy as np
 import pytest
 from pydrake.systems.analysis import Simulator
 
-from drake_aic import bench
+from drake_aic.bench import blocks, targets
+from drake_aic.bench.timing import H
 from drake_aic.cli import main
+
+REPO = pathlib.Path(__file__).resolve().parents[1]
 
 VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_reference", "d_aic_learning_logged")
 RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "d_reference_over_d_ratio", "logged_over_d_ratio")
@@ -85,7 +90,7 @@ def test_block_cost(quick):
     cost = get(quick["r"], "block_cost")
     assert cost["ticks"] > 0 and cost["tick_us"] == pytest.approx(1000)
     for n in (1, 7):
-        for block in bench.BLOCKS:
+        for block in blocks.BLOCKS:
             b = get(cost, f"n{n}.{block}")
             positive_spread(b["raw_us_per_tick"], f"n{n}.{block}")
             assert b["raw_tick_fraction"] == pytest.approx(b["raw_us_per_tick"]["median"] / cost["tick_us"])
@@ -124,9 +129,9 @@ def test_profile(quick):
             assert len(cost["values"]) >= 2, name
         else:
             positive_spread(cost, name)
-    blocks = profile["blocks_profile"]
-    assert blocks["ticks"] > 0 and blocks["profiled_us_per_tick"] > 0
-    top = blocks["top"]
+    bp = profile["blocks_profile"]
+    assert bp["ticks"] > 0 and bp["profiled_us_per_tick"] > 0
+    top = bp["top"]
     assert 5 <= len(top) <= 15
     own = [row["own_us_per_tick"] for row in top]
     assert own == sorted(own, reverse=True) and own[-1] >= 0
@@ -183,23 +188,23 @@ def test_cold_start(quick):
 
 
 def test_targets_and_check_exit_code(quick):
-    targets = get(quick["r"], "targets")
-    assert set(targets) == set(TARGETS)
-    for name, t in targets.items():
+    evaluated = get(quick["r"], "targets")
+    assert set(evaluated) == set(TARGETS)
+    for name, t in evaluated.items():
         assert {"goal", "measured", "met", "margin"} <= set(t), name
         assert isinstance(t["met"], bool) and math.isfinite(t["measured"])
         assert t["met"] == (t["margin"] >= 0), name
-    assert quick["rc"] == (0 if all(t["met"] for t in targets.values()) else 1)
+    assert quick["rc"] == (0 if all(t["met"] for t in evaluated.values()) else 1)
 
 
 def test_missed_target_is_reported_as_missed(quick):
     r = json.loads(json.dumps(quick["r"]))
     r["diagram_cost"]["d_over_b_ratio"]["median"] = 2.5
     r["sweep"]["speedup_over_ceiling_ratio"]["median"] = 0.5
-    targets = bench.evaluate_targets(r)
-    assert not targets["d_over_b_ratio"]["met"] and not targets["sweep_speedup_over_ceiling_ratio"]["met"]
+    evaluated = targets.evaluate_targets(r)
+    assert not evaluated["d_over_b_ratio"]["met"] and not evaluated["sweep_speedup_over_ceiling_ratio"]["met"]
     r["diagram_cost"]["d_over_b_ratio"]["median"] = 1.2
-    assert bench.evaluate_targets(r)["d_over_b_ratio"]["met"]
+    assert targets.evaluate_targets(r)["d_over_b_ratio"]["met"]
 
 
 def test_report_and_plot(quick):
@@ -214,13 +219,13 @@ def test_report_and_plot(quick):
 
 
 def _block_states(which: str, n: int, ticks: int) -> np.ndarray:
-    """[μ; μ'; μ''; a; Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after ``ticks`` ticks of bench.block_diagram(n, which)."""
-    simulator = Simulator(bench.block_diagram(n, which))
+    """[μ; μ'; μ''; a; Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after ``ticks`` ticks of blocks.block_diagram(n, which)."""
+    simulator = Simulator(blocks.block_diagram(n, which))
     simulator.Initialize()
-    simulator.AdvanceTo(ticks * bench.H)
+    simulator.AdvanceTo(ticks * H)
     root = simulator.get_context()
     if which == "fused":
-        (block,) = [s for s in simulator.get_system().GetSystems() if isinstance(s, bench.FusedReference)]
+        (block,) = [s for s in simulator.get_system().GetSystems() if isinstance(s, blocks.FusedReference)]
         return block.GetMyContextFromRoot(root).get_discrete_state(0).CopyToVector()
     by_type = {type(s).__name__.split("_")[0]: s for s in simulator.get_system().GetSystems()}
     groups = [("FreeEnergyEstimator", 0), ("ActiveInferenceController", 0), ("HyperparameterLearner", 0),
@@ -235,3 +240,21 @@ def test_fused_reference_steps_exactly_like_the_three_blocks():
     initial = np.concatenate([np.zeros(4 * n), np.ones(3 * n)])
     assert np.all(np.abs(three - initial) > 1e-6)  # every state moved: belief, action, precisions, τ⁻¹
     np.testing.assert_allclose(fused, three, rtol=1e-12, atol=1e-15)
+
+
+def test_the_committed_report_renders_from_the_committed_bench_json(tmp_path):
+    """docs/benchmarks.md is what `drake-aic bench --render` makes of docs/bench/bench.json
+    (which may predate items added to the benchmark since: those are left out)."""
+    (tmp_path / "bench").mkdir()
+    shutil.copy(REPO / "docs" / "bench" / "bench.json", tmp_path / "bench" / "bench.json")
+    report = tmp_path / "benchmarks.md"
+    assert main(["bench", "--render", str(tmp_path / "bench" / "bench.json"), "--report", str(report)]) == 0
+    assert report.read_text() == (REPO / "docs" / "benchmarks.md").read_text()
+    assert (tmp_path / "bench" / "growth.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_render_refuses_measuring_options(tmp_path, capsys):
+    assert main(["bench", "--render", str(tmp_path / "missing.json")]) == 2
+    assert "no file" in capsys.readouterr().err
+    assert main(["bench", "--render", str(REPO / "docs" / "bench" / "bench.json"), "--quick"]) == 2
+    assert "only --report" in capsys.readouterr().err

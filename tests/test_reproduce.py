@@ -130,6 +130,12 @@ def test_wheel_in_a_fresh_venv_gives_the_editable_numbers(tmp_path, demo_quick):
                              text=True).stdout
     here = [load_plan(p) for p in ("msd", "panda")] + [load_scenario(s).resolved() for s in ("msd", "panda")]
     assert json.loads(shipped) == json.loads(json.dumps(json_safe(here), sort_keys=True))
+    # The benchmark's report template is shipped: the wheel re-renders the committed report.
+    (tmp_path / "bench").mkdir()
+    shutil.copy(REPO / "docs" / "bench" / "bench.json", tmp_path / "bench" / "bench.json")
+    subprocess.run([venv / "bin" / "drake-aic", "bench", "--render", str(tmp_path / "bench" / "bench.json"),
+                    "--report", str(tmp_path / "benchmarks.md")], cwd=tmp_path, check=True, capture_output=True)
+    assert (tmp_path / "benchmarks.md").read_text() == (REPO / "docs" / "benchmarks.md").read_text()
 
 
 def test_the_panda_plan_replays_to_the_committed_report(monkeypatch, tmp_path):

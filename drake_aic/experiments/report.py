@@ -4,9 +4,11 @@ The prose lives in ``drake_aic/experiments/templates/*.md``; the experiment modu
 compute the numbers and the facts a sentence depends on (booleans, counts, lists) and
 pass them in. Formatting filters: ``g`` (``{:g}``), ``fmt(spec)`` (``format(x, spec)``,
 ∞ for infinity, — for a missing value), ``gset`` (``{0.5, 1}``), ``gjoin`` (``0.5, 1``), ``time`` (a settling time).
-A placeholder the code does not fill is an error, not a blank.
+A placeholder the code does not fill is an error, not a blank. Another package's templates
+(``drake_aic/bench/templates``) use the same filters through :func:`environment`.
 """
 
+import functools
 import math
 from importlib import resources
 
@@ -37,24 +39,29 @@ def _time(x):
     return f"never within {SETTLING_BAND:.0%}" if _inf(x) else f"{x:.2f} s"
 
 
-def _load(name):
-    path = resources.files(__package__) / "templates" / name
-    if not path.is_file():
-        return None
-    return path.read_text()
+def _loader(package: str):
+    def load(name):
+        path = resources.files(package) / "templates" / name
+        return path.read_text() if path.is_file() else None
+
+    return jinja2.FunctionLoader(load)
 
 
-_ENV = jinja2.Environment(
-    loader=jinja2.FunctionLoader(_load),
-    undefined=jinja2.StrictUndefined,
-    trim_blocks=True,
-    lstrip_blocks=True,
-    keep_trailing_newline=True,
-    autoescape=False,
-)
-_ENV.filters.update(g=_g, fmt=_fmt, gjoin=_gjoin, gset=lambda v: "{" + _gjoin(v) + "}", time=_time)
+@functools.cache
+def environment(package: str = __package__) -> jinja2.Environment:
+    """The Jinja2 environment of the templates shipped in ``<package>/templates/``."""
+    env = jinja2.Environment(
+        loader=_loader(package),
+        undefined=jinja2.StrictUndefined,
+        trim_blocks=True,
+        lstrip_blocks=True,
+        keep_trailing_newline=True,
+        autoescape=False,
+    )
+    env.filters.update(g=_g, fmt=_fmt, gjoin=_gjoin, gset=lambda v: "{" + _gjoin(v) + "}", time=_time)
+    return env
 
 
 def render(name: str, **context) -> str:
-    """The template ``templates/<name>`` filled with ``context``."""
-    return _ENV.get_template(name).render(**context)
+    """The template ``templates/<name>`` of this package filled with ``context``."""
+    return environment().get_template(name).render(**context)
