@@ -24,7 +24,7 @@ VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_
 RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "d_reference_over_d_ratio", "logged_over_d_ratio")
 TARGETS = ("d_over_b_ratio", "d_minus_a_us_per_step", "blocks_n7_us_per_tick", "logged_realtime_factor_ratio",
            "logged_over_d_ratio", "wall_linearity_long_over_fresh_ratio", "decimated_rss_slope_mib_per_100s",
-           "sweep_speedup_over_ceiling_ratio")
+           "sweep_speedup_over_ceiling_ratio", "runner_overhead_per_run_s")
 MACHINE = ("nproc", "platform", "cpu_model", "python", "numpy", "drake", "date")
 
 
@@ -179,6 +179,20 @@ def test_sweep(quick):
     assert fraction == pytest.approx(paired.tolist())
 
 
+def test_runner_overhead(quick):
+    runner = get(quick["r"], "runner")
+    assert runner["runs"] >= 2 and runner["workers"] == os.cpu_count() and runner["simulated_s"] == pytest.approx(0.1)
+    for key in ("cluster_start_s", "sweep_wall_s", "cluster_close_s", "total_wall_s", "sum_run_wall_s"):
+        positive_spread(runner[key], f"runner.{key}")
+    phases = zip(*(runner[k]["values"] for k in ("cluster_start_s", "sweep_wall_s", "cluster_close_s")))
+    assert runner["total_wall_s"]["values"] == pytest.approx([sum(p) for p in phases])
+    n, total, sweep, run_sum = (runner["workers"], *(np.array(runner[k]["values"])
+                                                   for k in ("total_wall_s", "sweep_wall_s", "sum_run_wall_s")))
+    assert runner["overhead_per_run_s"]["values"] == pytest.approx((n * total - run_sum) / runner["runs"])
+    assert runner["overhead_per_run_without_startup_s"]["values"] == pytest.approx((n * sweep - run_sum) / runner["runs"])
+    assert runner["wall_excess_per_run_s"]["values"] == pytest.approx((total - run_sum / n) / runner["runs"])
+
+
 def test_cold_start(quick):
     cold = get(quick["r"], "cold_start")
     for run in ("first", "second"):
@@ -214,6 +228,7 @@ def test_report_and_plot(quick):
     for name in TARGETS:
         assert name in report, name
     assert "](growth.png)" in report and "## 6. Where the time goes" in report and "## 7. Cold start" in report
+    assert "## 8. The sweep runner's overhead" in report
     with open(out / "growth.png", "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 

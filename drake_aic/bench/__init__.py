@@ -17,6 +17,8 @@ One module an item (each module's docstring says what it measures and how):
    the machine's measured parallel ceiling.
 6. :mod:`~drake_aic.bench.profiling`: where the time goes (unit costs, a cProfile).
 7. :mod:`~drake_aic.bench.cold_start`: numba's compile cache, first run against second.
+8. :mod:`~drake_aic.bench.runner`: the sweep runner's overhead per run on an embedded Dask
+   cluster (100 runs of a 0.1 s msd scenario), its start-up reported apart.
 
 Then :mod:`~drake_aic.bench.geometry` (what the Panda's meshes cost), the stability maps'
 speed and the soak (:mod:`drake_aic.soak`). :mod:`~drake_aic.bench.timing` holds the

@@ -72,7 +72,7 @@ def report_markdown(r: dict, figure: str) -> str:
         settings=r["settings"], m=r["machine"], slice_s=SLICE_S, dc=dc, ratios=ratios,
         bc=r["block_cost"], mem=r["memory"], mib=MIB, figure=figure,
         growth=r["growth"], sw=r["sweep"], sweep_keep=SWEEP_KEEP, pr=r["profile"], cs=r["cold_start"],
-        stability=r.get("stability"), geometry=r.get("geometry"), soak=r.get("soak"),
+        runner=r.get("runner"), stability=r.get("stability"), geometry=r.get("geometry"), soak=r.get("soak"),
         soak_figure=os.path.join(os.path.dirname(figure), "soak.png"), targets=r["targets"], zip=zip)
 
 

@@ -12,6 +12,7 @@ from drake_aic.bench.cold_start import measure_cold_start
 from drake_aic.bench.geometry import measure_geometry
 from drake_aic.bench.memory import measure_memory
 from drake_aic.bench.profiling import measure_profile
+from drake_aic.bench.runner import measure_runner
 from drake_aic.bench.sweep import measure_sweep
 from drake_aic.bench.targets import evaluate_targets
 from drake_aic.bench.timing import FULL, QUICK, Settings, machine
@@ -41,6 +42,7 @@ def measure(settings: Settings, quick: bool) -> dict:
     r["growth"] = {"duration": by_duration, "joints": by_joints, "closed_loop": closed}
     r["memory"] = phase("memory", measure_memory)
     r["sweep"] = phase("sweep", measure_sweep)
+    r["runner"] = phase("runner", measure_runner)
     r["profile"] = phase("profile", measure_profile)
     r["cold_start"] = phase("cold_start", measure_cold_start)
     r["stability"] = phase("stability", measure_stability)

@@ -12,7 +12,7 @@ def evaluate_targets(r: dict) -> dict:
     cores = r["sweep"]["cores"]
     dc = r["diagram_cost"]
     logged = dc["variants"]["d_aic_learning_logged"]
-    return {
+    targets = {
         "d_over_b_ratio": _target("wall time of (d), the AIC with updates, over (b), Drake's PidController",
                                   1.3, dc["d_over_b_ratio"]["median"]),
         "d_minus_a_us_per_step": _target("what the AIC blocks add to the plant's diagram: (d) − (a), µs per step",
@@ -33,4 +33,11 @@ def evaluate_targets(r: dict) -> dict:
             f"Table I sweep speed-up on {cores} cores over the parallel ceiling measured on this machine",
             0.95, r["sweep"]["speedup_over_ceiling_ratio"]["median"], at_most=False),
     }
+    if "runner" in r:  # a bench.json measured before item 8 has no such figure
+        runner = r["runner"]
+        targets["runner_overhead_per_run_s"] = _target(
+            f"the sweep runner's overhead per run ({runner['runs']} runs of {runner['simulated_s']:g} s, "
+            f"{runner['workers']} workers, cluster start-up included): (workers × wall − Σ runs) / runs, s",
+            0.2, runner["overhead_per_run_s"]["median"])
+    return targets
 
