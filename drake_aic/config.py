@@ -34,7 +34,7 @@ PLANTS = {"msd": 1, "panda": 7}
 TASKS = ("step", "pick_and_place")
 CONTROLLERS = ("aic", "pid", "pd", "inverse_dynamics", "none")
 ACTION_BELIEFS = ("before_update", "after_update")
-BLOCKS = ("fast", "reference")
+BLOCKS = ("fast", "reference", "linear")
 
 
 class ScenarioWarning(UserWarning):
@@ -87,6 +87,8 @@ class Scenario:
     close_loop: bool = True  # False: estimation only, zero torque on the plant
     # fast: float-only AIC blocks with numba kernels (drake_aic.fast); reference: the
     # TemplateSystem blocks (also AutoDiffXd, Expression). Same results to the last bit.
+    # linear: without learning (learn: []), the estimator and controller as their exact
+    # discrete linear system in C++ (drake_aic.fast.linear; no free_energy port).
     blocks: str = "fast"
     # s between logged samples; 0 = every control step. A multiple of time_step.
     log_period: float = 0.0
@@ -359,6 +361,16 @@ def validate(s: Scenario) -> Scenario:
     if s.action_belief == "after_update" and (s.controller != "aic" or not s.close_loop):
         raise ValueError("action_belief: 'after_update' needs controller: aic and close_loop: true (no action "
                          "law reads the belief otherwise); allowed: before_update")
+    if s.blocks == "linear":
+        if s.controller != "aic":
+            raise ValueError(f"blocks: 'linear' needs controller: aic (got '{s.controller}'); allowed for "
+                             f"controller: {s.controller}: fast, reference")
+        if s.learn:
+            raise ValueError(f"blocks: 'linear' needs learn: [] (got {list(s.learn)}): with learning the AIC is not "
+                             "linear; allowed with learning: fast, reference")
+        if s.fault_response == "exclude":
+            raise ValueError("blocks: 'linear' bakes the sensory precisions in, and fault_response: 'exclude' "
+                             "changes them as it runs; allowed with exclude: fast, reference")
     _validate_robot(s)
     _check_contradictions(s)
     _check("max_log_gib", s.max_log_gib, lambda v: v > 0, "0 < max_log_gib <= .inf (GiB)")

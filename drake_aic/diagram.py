@@ -216,6 +216,8 @@ def add_active_inference(builder, scenario: Scenario, observation, target, sampl
     monitor's gated precision instead of the learner's. Returns the blocks and the
     monitor (None without one)."""
     s, n = scenario, scenario.num_joints
+    if s.blocks == "linear":
+        return _add_linear_active_inference(builder, s, observation, target, sample_rejected)
     FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner = aic_block_classes(s)
     q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
     mu0 = s.per_joint("initial_mu") if s.initial_mu else q0
@@ -280,6 +282,40 @@ def add_active_inference(builder, scenario: Scenario, observation, target, sampl
     connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
     connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
     connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
+    return estimator, controller, learner, monitor
+
+
+def _add_linear_active_inference(builder, scenario: Scenario, observation, target, sample_rejected=None):
+    """``blocks: linear`` (validated: learn: [], no fault_response: exclude): the three
+    roles of :mod:`drake_aic.fast.linear`, which read only what can change as the run goes."""
+    from drake_aic.fast.linear import ConstantLearner, LinearController, LinearEstimator
+
+    s, n = scenario, scenario.num_joints
+    q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
+    mu0 = s.per_joint("initial_mu") if s.initial_mu else q0
+    mu_p0 = s.per_joint("initial_mu_prime") if s.initial_mu_prime else v0
+    learner = builder.AddNamedSystem("learner", ConstantLearner(
+        num_joints=n, time_step=s.time_step, sigma_o_inv=s.per_joint("sigma_o_inv"),
+        sigma_o_prime_inv=s.per_joint("sigma_o_prime_inv"), tau_inv=s.per_joint("tau_inv"),
+        precision_min=s.per_joint("precision_min"), precision_max=s.per_joint("precision_max"),
+        tau_inv_min=s.per_joint("tau_inv_min"), log_det=s.log_det_terms))
+    precision = np.concatenate([s.per_joint("sigma_o_inv"), s.per_joint("sigma_o_prime_inv")])
+    estimator = builder.AddNamedSystem("estimator", LinearEstimator(
+        num_joints=n, time_step=s.time_step, initial_belief=np.concatenate([mu0, mu_p0, s.per_joint("initial_mu_pp")]),
+        kappa_mu=s.per_joint("kappa_mu"), sigma_mu_inv=s.per_joint("sigma_mu_inv"),
+        sigma_mu_prime_inv=s.per_joint("sigma_mu_prime_inv"), sensory_precision=precision,
+        tau_inv=s.per_joint("tau_inv"), pid_joints=s.pid_joints, updated_belief_output=s.action_belief == "after_update"))
+    controller = builder.AddNamedSystem("controller", LinearController(
+        num_joints=n, time_step=s.time_step, initial_action=s.per_joint("initial_action"),
+        kappa_a=s.per_joint("kappa_a"), action_limit=s.per_joint("action_limit"), sensory_precision=precision))
+    builder.Connect(observation, estimator.GetInputPort("observation"))
+    builder.Connect(target, estimator.GetInputPort("target"))
+    builder.Connect(observation, controller.GetInputPort("observation"))
+    action_belief = "belief" if s.action_belief == "before_update" else "updated_belief"
+    builder.Connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
+    monitor = None
+    if sample_rejected is not None:
+        monitor = add_fault_monitor(builder, s, estimator, learner.GetOutputPort("sensory_precision"), sample_rejected)
     return estimator, controller, learner, monitor
 
 
@@ -439,7 +475,8 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
         signals.update(
             belief=estimator.GetOutputPort("belief"),
             prediction_errors=estimator.GetOutputPort("prediction_errors"),
-            free_energy=estimator.GetOutputPort("free_energy"),
+            # blocks: linear has no free_energy port (F is quadratic in the errors).
+            **({"free_energy": estimator.GetOutputPort("free_energy")} if estimator.HasOutputPort("free_energy") else {}),
             actuation=actuation,
             clipped_steps=controller.GetOutputPort("clipped_steps"),
             equivalent_pid_gains=controller.GetOutputPort("equivalent_pid_gains"),

@@ -20,8 +20,10 @@ from drake_aic.cli import main
 
 REPO = pathlib.Path(__file__).resolve().parents[1]
 
-VARIANTS = ("a_none", "b_drake_pid", "c_aic", "d_aic_learning", "d_aic_learning_reference", "d_aic_learning_logged")
-RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "d_reference_over_d_ratio", "logged_over_d_ratio")
+VARIANTS = ("a_none", "b_drake_pid", "c_aic", "c_aic_linear", "d_aic_learning", "d_aic_learning_reference",
+            "d_aic_learning_logged")
+RATIOS = ("c_over_b_ratio", "d_over_b_ratio", "d_over_a_ratio", "d_reference_over_d_ratio", "c_linear_over_b_ratio",
+          "c_linear_over_c_ratio", "logged_over_d_ratio")
 TARGETS = ("d_over_b_ratio", "d_minus_a_us_per_step", "blocks_n7_us_per_tick", "logged_realtime_factor_ratio",
            "logged_over_d_ratio", "wall_linearity_long_over_fresh_ratio", "decimated_rss_slope_mib_per_100s",
            "sweep_speedup_over_ceiling_ratio", "runner_overhead_per_run_s")
@@ -228,7 +230,7 @@ def test_report_and_plot(quick):
     for name in TARGETS:
         assert name in report, name
     assert "](growth.png)" in report and "## 6. Where the time goes" in report and "## 7. Cold start" in report
-    assert "## 8. The sweep runner's overhead" in report
+    assert "## 8. The sweep runner's overhead" in report and "(c) linear" in report
     with open(out / "growth.png", "rb") as f:
         assert f.read(8) == b"\x89PNG\r\n\x1a\n"
 

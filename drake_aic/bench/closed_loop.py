@@ -1,8 +1,9 @@
 """Item 1: the diagram's cost on the Panda pick-and-place (``loggers=False``): (a) plant +
 gravity compensation with zero controller torque, (b) the same with Drake's C++
 ``PidController`` (the tuned full PID of the shipped plan), (c) the AIC without updates,
-(d) the AIC with updates; the ratios c/b, d/b, d/a; and (d) with every port logged at
-every step. Item 4's duration growth and closed-loop n come from the same rounds.
+also as its exact linear system (``blocks: linear``), (d) the AIC with updates, also with
+the reference blocks; the ratios c/b, c linear/b, d/b, d/a; and (d) with every port logged
+at every step. Item 4's duration growth and closed-loop n come from the same rounds.
 
 Closed-loop runs time only ``Simulator.AdvanceTo``: the diagram, its context and
 ``Simulator.Initialize()`` are built outside the timer (the build time is reported once),
@@ -23,7 +24,8 @@ SLICE_S = 1.0  # s of simulated time per slice when closed-loop runs take turns
 # logged run's ratio (logged_over_d_ratio) is taken against (d) of the same length.
 RATIOS = {"c_over_b_ratio": ("c_aic", "b_drake_pid"), "d_over_b_ratio": ("d_aic_learning", "b_drake_pid"),
           "d_over_a_ratio": ("d_aic_learning", "a_none"),
-          "d_reference_over_d_ratio": ("d_aic_learning_reference", "d_aic_learning")}
+          "d_reference_over_d_ratio": ("d_aic_learning_reference", "d_aic_learning"),
+          "c_linear_over_b_ratio": ("c_aic_linear", "b_drake_pid"), "c_linear_over_c_ratio": ("c_aic_linear", "c_aic")}
 
 
 def pid_overrides() -> tuple:
@@ -45,6 +47,8 @@ def panda_variants(duration: float, pid, logged_duration: float) -> dict:
         "b_drake_pid": ("plant + gravity compensation + Drake's C++ PidController",
                         pid.replace(duration=duration), False),
         "c_aic": ("the AIC without updates", load_scenario("panda").replace(duration=duration), False),
+        "c_aic_linear": ("(c) as its exact linear system (blocks: linear)",
+                         load_scenario("panda").replace(duration=duration, blocks="linear"), False),
         "d_aic_learning": ("the AIC with updates (τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹)", d, False),
         "d_aic_learning_reference": ("(d) with the reference blocks (blocks: reference)",
                                      d.replace(blocks="reference"), False),
