@@ -115,7 +115,7 @@ def test_fast_blocks_are_chosen_for_float_and_reference_on_request():
     reference = build_diagram(load_scenario("msd", ["blocks=reference"]), loggers=False)
     assert isinstance(fast.system("estimator"), FastEstimator)
     assert isinstance(reference.system("estimator"), FreeEnergyEstimator)
-    with pytest.raises(ValueError, match="blocks: 'slow' is unknown; allowed: \\['fast', 'reference'\\]"):
+    with pytest.raises(ValueError, match="blocks: 'slow' is unknown; allowed: \\['fast', 'reference', 'linear'\\]"):
         load_scenario("msd", ["blocks=slow"])
 
 
