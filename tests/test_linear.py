@@ -68,3 +68,16 @@ def test_roles_keep_their_names_and_the_ports_they_can():
 def test_linear_is_refused_where_the_aic_is_not_linear(sets, field):
     with pytest.raises(ValueError, match=f"blocks: 'linear'.*{re.escape(field)}"):
         load_scenario("msd", ["blocks=linear", *sets])
+
+
+def test_jacobians_refuse_a_block_that_is_not_linear():
+    from drake_aic.estimator import FreeEnergyEstimator
+    from drake_aic.fast.linear import jacobians
+
+    estimator = FreeEnergyEstimator(num_joints=1, kappa_mu=10.0)
+    fixed = {"sensory_precision": [1.0, 1.0]}
+    A, B, _, _ = jacobians(estimator, ["observation", "target"], ["belief"], {**fixed, "tau_inverse": [2.0]})
+    assert A.shape == (3, 3) and B.shape == (3, 3) and np.any(A != np.eye(3))
+    # With τ⁻¹ an input, ε_μ = μ' − τ⁻¹ (μ_d − μ) is bilinear: zero gradient at zero, not linear.
+    with pytest.raises(ValueError, match="not linear"):
+        jacobians(estimator, ["observation", "target", "tau_inverse"], ["belief"], fixed)

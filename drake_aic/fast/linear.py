@@ -18,9 +18,9 @@ no Python callback a tick:
 
 The matrices are not written here: they are the Jacobians of the reference blocks'
 own AutoDiffXd step and outputs (:mod:`drake_aic.estimator`,
-:mod:`drake_aic.controller`, which call :mod:`drake_aic.free_energy`), taken at zero,
-where the system being linear makes them exact and the constant term zero (checked
-when they are built). The constant outputs are the reference blocks' own values.
+:mod:`drake_aic.controller`, which call :mod:`drake_aic.free_energy`), taken at zero;
+the system being linear makes them exact everywhere, which is checked when they are
+built (the block's step at a random point must equal the matrices' product). The constant outputs are the reference blocks' own values.
 
 What is missing against the reference blocks: ``free_energy`` (F is quadratic in the
 errors; log it with ``blocks: fast`` or ``reference``), the inputs that would change a
@@ -48,33 +48,40 @@ _FLAG_GAIN = 1e300
 
 
 def jacobians(system, inputs, outputs, fixed=None, group=0):
-    """(A, B, C, D) of a discrete block at zero state and inputs, by AutoDiffXd.
+    """(A, B, C, D) of a discrete block, by AutoDiffXd at zero state and inputs.
 
     ``system`` is a reference (TemplateSystem) block; ``inputs`` the names of the input
     ports that form u, in order; ``outputs`` those that form y; ``fixed`` {port: value}
-    the other inputs, held constant. x is the discrete state group ``group``. Raises
-    ValueError if the step or an output has a constant term (then it is not linear)."""
+    the other inputs, held constant. x is the discrete state group ``group`` (other
+    groups are zero). Raises ValueError unless the block is linear: its step and outputs
+    at a random (x, u) must be A x + B u and C x + D u (to 1e-9, relative)."""
     ad = system.ToAutoDiffXd()
     context = ad.CreateDefaultContext()
     nx = context.get_discrete_state(group).size()
     sizes = [ad.GetInputPort(name).size() for name in inputs]
-    z = InitializeAutoDiff(np.zeros(nx + sum(sizes))).ravel()
-    context.SetDiscreteState(group, z[:nx])
+    for name, value in (fixed or {}).items():
+        ad.GetInputPort(name).FixValue(context, np.array([AutoDiffXd(v) for v in np.asarray(value, float)]))
     for i in range(context.num_discrete_state_groups()):
         if i != group:
             context.SetDiscreteState(i, np.array([AutoDiffXd(0.0)] * context.get_discrete_state(i).size()))
-    first = nx
-    for name, size in zip(inputs, sizes):
-        ad.GetInputPort(name).FixValue(context, z[first : first + size])
-        first += size
-    for name, value in (fixed or {}).items():
-        ad.GetInputPort(name).FixValue(context, np.array([AutoDiffXd(v) for v in np.asarray(value, float)]))
-    x_next = ad.EvalUniquePeriodicDiscreteUpdate(context).get_vector(group).CopyToVector()
-    y = np.concatenate([ad.GetOutputPort(name).Eval(context) for name in outputs])
-    for what, value in (("step", x_next), ("outputs", y)):
-        if np.any(ExtractValue(value) != 0):
-            raise ValueError(f"{system.get_name()}: the {what} has a constant term at zero, so it is not linear")
-    jx, jy = _gradient(x_next, nx + sum(sizes)), _gradient(y, nx + sum(sizes))
+
+    def evaluate(z):
+        context.SetDiscreteState(group, z[:nx])
+        first = nx
+        for name, size in zip(inputs, sizes):
+            ad.GetInputPort(name).FixValue(context, z[first : first + size])
+            first += size
+        x_next = ad.EvalUniquePeriodicDiscreteUpdate(context).get_vector(group).CopyToVector()
+        return x_next, np.concatenate([ad.GetOutputPort(name).Eval(context) for name in outputs])
+
+    columns = nx + sum(sizes)
+    x_next, y = evaluate(InitializeAutoDiff(np.zeros(columns)).ravel())
+    jx, jy = _gradient(x_next, columns), _gradient(y, columns)
+    point = np.random.default_rng(0).uniform(-1.0, 1.0, columns)
+    for what, value, jacobian in zip(("step", "outputs"), evaluate(np.array([AutoDiffXd(v) for v in point])), (jx, jy)):
+        value, linear = ExtractValue(value).ravel(), jacobian @ point
+        if not np.allclose(value, linear, rtol=1e-9, atol=1e-9 * max(1.0, np.abs(linear).max(initial=0.0))):
+            raise ValueError(f"{system.get_name()}: the {what} is not linear in its state and inputs {inputs}")
     return jx[:, :nx], jx[:, nx:], jy[:, :nx], jy[:, nx:]
 
 
