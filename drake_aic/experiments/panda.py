@@ -24,6 +24,8 @@ What is run (all on the same Panda plant and diagram builder):
   kd = 2ζω M_jj (M the mass matrix at the initial pose), and, as our addition because
   the kd = 0 PID cannot be stabilised on this arm, a full PID with all three
   closed-loop poles of M_jj s³ + kd s² + kp s + ki at −ω.
+* **Drake's InverseDynamicsController** (``controller: inverse_dynamics``, computed
+  torque on the payload-free model), critically damped: kp = ω², kd = 2ζω, ki = 0.
 * Table III, "all controllers tuned to perform alike with no payload": each
   controller's one free scale is found by :func:`gain_search` so that its no-payload
   pick-and-place MAE equals the AIC-without-updates one within ``match_tolerance``.
@@ -187,7 +189,7 @@ def _floats(values) -> list:
 
 
 def tunings(scenario, m_diag) -> list[Tuning]:
-    """The four Table III controllers with a free scale (plan ``search``)."""
+    """The Table III controllers with a free scale (plan ``search``)."""
     kappa_a = scenario.per_joint("kappa_a")
     kp_aic = kappa_a * scenario.per_joint("sigma_o_prime_inv")
     ki_aic = kappa_a * scenario.per_joint("sigma_o_inv")
@@ -214,6 +216,10 @@ def tunings(scenario, m_diag) -> list[Tuning]:
                "kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω (closed-loop poles of M_jj s³ + kd s² + kp s + ki at −ω)",
                *rng("pid3"), lambda w: {"controller": "pid", "kp": _floats(3 * m_diag * w**2),
                                         "ki": _floats(m_diag * w**3), "kd": _floats(3 * m_diag * w)}),
+        Tuning("idc", "Drake InverseDynamicsController (computed torque), critically damped", "ω (rad/s)",
+               f"kp = ω², kd = 2ζω, ki = 0 (accelerations, ζ = {PD_ZETA:g}), on the payload-free model",
+               *rng("idc"), lambda w: {"controller": "inverse_dynamics", "kp": [float(w**2)],
+                                       "kd": [float(2 * PD_ZETA * w)]}),
     ]
 
 
@@ -279,7 +285,7 @@ def demo_scenario():
 
 
 def tuned_scenario(name: str):
-    """Table III's controller ``name`` (baseline, pid, pd, pid3) at the scale the last full
+    """Table III's controller ``name`` (baseline, pid, pd, pid3, idc) at the scale the last full
     ``reproduce`` tuned (the plan's ``tuned_scales``), no payload."""
     from drake_aic.config import load_scenario
     from drake_aic.sweep import apply

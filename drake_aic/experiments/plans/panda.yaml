@@ -55,6 +55,7 @@ search:
   pid: {lo: 0.1, hi: 1.0, nominal: 1.0}
   pd: {lo: 0.5, hi: 8.0}
   pid3: {lo: 0.5, hi: 8.0}
+  idc: {lo: 0.5, hi: 8.0}      # Drake's InverseDynamicsController, kp = ω², kd = 2ζω
 
 # Fig. 6: the step from home to the goal that moves every joint (Center moves only
 # joints 2 and 4 by more than 0.04 rad), at Σ_μ⁻¹ = 0.3 I.

@@ -1,0 +1,342 @@
+"""How close to the paper's robot must the simulation be? The Panda's Tables I–III under the
+real robot's imperfections, one at a time and together, in both readings of the tables.
+
+``drake-aic reproduce fidelity --out docs/fidelity`` runs the shipped plan
+``drake_aic/experiments/plans/fidelity.yaml`` on the sweep runner (:mod:`drake_aic.sweep`):
+
+* **The ablation.** Every Table I–III case of ``plans/panda.yaml`` (Σ_μ⁻¹, τ⁻¹, payload),
+  without updates and with the paper's updates at the rates ``reproduce panda`` chose, on
+  the ideal robot, on each imperfection of :mod:`drake_aic.plants.franka_effects` alone
+  (torque filter, command delay, residual and whole identified friction, gravity-model
+  error) and on the ``franka_like`` preset.
+* **Both readings** of the tables: the baseline's 30 s pick-and-place, and a single 6 s step
+  from home to Center. MAE on the true q and on the belief μ, over all 7 joints and over
+  the 6 the paper's figure shows.
+* **The learning rate re-chosen** on the ``franka_like`` robot by the panda plan's rule, and
+  run on every case.
+* **Table III's tuned controllers** (tuned on the ideal robot) re-run on the ideal and the
+  ``franka_like`` robot.
+
+It writes ``results.parquet`` / ``results.csv`` (one row a run), ``fidelity.json`` (the
+facts the report states) and a figure into ``--out``, and the report from
+``templates/fidelity.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+import time
+from dataclasses import dataclass
+
+import numpy as np
+
+from drake_aic.experiments import panda as panda_experiments
+from drake_aic.experiments.plans import load_plan
+
+PLAN = load_plan("fidelity")
+PANDA = panda_experiments.PLAN
+CHOSEN = (PANDA["chosen"]["kappa_sigma"], PANDA["chosen"]["kappa_tau"])
+TABLES = {"I": "table_I", "II": "table_II", "III": "table_III"}
+RESULTS = "results"  # results.parquet, results.csv
+FACTS_JSON = "fidelity.json"
+FIGURE = "fidelity_ratios.png"
+
+
+@dataclass(frozen=True)
+class Case:
+    """One case of the paper's Tables I–III: its table, field, value and the paper's MAE."""
+
+    table: str
+    field: str
+    value: float
+    paper: tuple  # (no updates, with updates), rad
+
+    @property
+    def label(self) -> str:
+        symbol = {"sigma_mu_inv": "Σ_μ⁻¹", "tau_inv": "τ⁻¹", "payload_mass": "m"}[self.field]
+        unit = " kg" if self.field == "payload_mass" else " I"
+        return f"{symbol} = {self.value:g}{unit}"
+
+    @property
+    def changes(self) -> dict:
+        return {self.field: float(self.value)}
+
+
+def cases() -> list[Case]:
+    """Every case of Tables I–III (plans/panda.yaml), in the paper's order."""
+    out = []
+    for table, key in TABLES.items():
+        t = PANDA[key]
+        out += [Case(table, t["field"], float(v), tuple(p)) for v, p in zip(t["cases"], t["paper"])]
+    return out
+
+
+def _measure(run) -> dict:
+    """Worker side: the MAEs of one run on q and on μ, over all joints and the shown ones,
+    and where the learned hyperparameters ended (NaN where the run has none)."""
+    from drake_aic.metrics import mae
+
+    d, n = run.data, run.scenario.num_joints
+    shown = list(PLAN["shown_joints"])
+    out = {"mae_q": mae(d["q"], d["target"]), "mae_q_shown": mae(d["q"][shown], d["target"][shown])}
+    belief = d["belief"][:n] if "belief" in d else None
+    out["mae_mu"] = mae(belief, d["target"]) if belief is not None else math.nan
+    out["mae_mu_shown"] = mae(belief[shown], d["target"][shown]) if belief is not None else math.nan
+    out["tau_inv_end"] = float(np.mean(d["tau_inverse"][:, -1])) if "tau_inverse" in d else math.nan
+    out["sigma_o_inv_end"] = float(np.mean(d["sensory_precision"][:n, -1])) if "sensory_precision" in d else math.nan
+    return out
+
+
+# ============================================================================ the runs
+def _spec(base, *, robot, reading, changes, updates="none", kappa_sigma=math.nan, controller="aic", case=None):
+    from drake_aic.sweep import apply
+
+    readings, robots = PLAN["readings"], PLAN["robots"]
+    scenario = apply(base, {**readings[reading], **robots[robot], **changes})
+    return {"robot": robot, "reading": reading, "table": case.table if case else "III", "case": case.label if case else
+            f"m = {changes.get('payload_mass', 0.0):g} kg", "value": case.value if case else changes.get("payload_mass", 0.0),
+            "updates": updates, "kappa_sigma": kappa_sigma, "controller": controller, "scenario": scenario}
+
+
+def _shorten(spec, duration):
+    from drake_aic.sweep import apply
+
+    return {**spec, "scenario": apply(spec["scenario"], {"duration": duration})}
+
+
+def ablation_specs(base, robots, readings) -> list[dict]:
+    """Every case × robot × reading, without updates and with the chosen ones."""
+    specs = []
+    for robot in robots:
+        for reading in readings:
+            for case in cases():
+                specs.append(_spec(base, robot=robot, reading=reading, changes=case.changes, case=case))
+                specs.append(_spec(base, robot=robot, reading=reading, case=case, updates="chosen", kappa_sigma=CHOSEN[0],
+                                   changes={**case.changes, **panda_experiments.updates(*CHOSEN)}))
+    return specs
+
+
+def rechoose_specs(base, robot, grid, *, reading="pick_and_place") -> list[dict]:
+    """The panda plan's learning-rate rule on ``robot``: κ_σ over ``grid`` at the chosen κ_τ, Table I/II cases."""
+    return [_spec(base, robot=robot, reading=reading, case=c, updates="grid", kappa_sigma=ks,
+                  changes={**c.changes, **panda_experiments.updates(ks, CHOSEN[1])})
+            for ks in grid for c in cases() if c.table in ("I", "II")]
+
+
+def controller_specs(names, robots) -> list[dict]:
+    """Table III's controllers at the panda plan's tuned scales, on each robot, every payload."""
+    payloads = (0.0,) + tuple(PANDA["table_III"]["cases"])
+    return [_spec(panda_experiments.tuned_scenario(name), robot=robot, reading="pick_and_place", controller=name,
+                  changes={"payload_mass": float(m)}) for robot in robots for name in names for m in payloads]
+
+
+def _rows(runner, specs, desc) -> list[dict]:
+    results = runner.map([s["scenario"] for s in specs], measure=_measure, progress=desc)
+    rows = []
+    for spec, r in zip(specs, results):
+        row = {k: v for k, v in spec.items() if k != "scenario"}
+        row.update(status=r["status"], message=r["message"], wall_time=r["wall_time"], duration=spec["scenario"].duration)
+        for key in ("mae_q", "mae_q_shown", "mae_mu", "mae_mu_shown", "tau_inv_end", "sigma_o_inv_end", "overshoot_rad",
+                    "effort_limited_steps", "rate_limited_steps", "clipped_steps"):
+            row[key] = r["metrics"].get(key, math.nan)
+        rows.append(row)
+    return rows
+
+
+def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: bool = False):
+    """Every run of the study as a table (pandas DataFrame, one row a run) and the re-chosen κ_σ."""
+    import pandas as pd
+
+    from drake_aic.config import load_scenario
+    from drake_aic.sweep import Runner
+
+    q = PLAN["quick"] if quick else {}
+    base = load_scenario("panda")
+    robots = list(q.get("robots", PLAN["robots"]))
+    readings = list(PLAN["readings"])
+    grid = list(q.get("kappa_sigma_grid", PLAN["kappa_sigma_grid"]))
+    names = list(q.get("controllers", PLAN["controllers"]))
+    shorten = (lambda specs: [_shorten(s, q["duration"]) for s in specs]) if quick else (lambda specs: specs)
+
+    with Runner(scheduler, workers) as runner:
+        rows = _rows(runner, shorten(ablation_specs(base, robots, readings)
+                                     + rechoose_specs(base, PLAN["rechoose_on"], [k for k in grid if k != CHOSEN[0]])
+                                     + controller_specs(names, [r for r in PLAN["controllers_on"] if r in robots])),
+                     "fidelity")
+        table = pd.DataFrame(rows)
+        means = rechoose_means(table)
+        best = min(means, key=lambda k: (means[k], k))
+        if best == CHOSEN[0]:  # the chosen runs on this robot are the re-chosen ones
+            t = table[(table.robot == PLAN["rechoose_on"]) & (table.updates == "chosen")]
+            rechosen = t.assign(updates="rechosen")
+        else:
+            rechosen = pd.DataFrame(_rows(runner, shorten(_rechosen_specs(base, best, readings)), "re-chosen κ_σ"))
+        workers_used = len(runner.client.scheduler_info().get("workers", {}))
+    table = pd.concat([table, rechosen], ignore_index=True)
+    return table, {"rechosen_kappa_sigma": best, "rechoose_means": means, "workers": workers_used}
+
+
+def _rechosen_specs(base, kappa_sigma, readings):
+    robot = PLAN["rechoose_on"]
+    return [_spec(base, robot=robot, reading=reading, case=c, updates="rechosen", kappa_sigma=kappa_sigma,
+                  changes={**c.changes, **panda_experiments.updates(kappa_sigma, CHOSEN[1])})
+            for reading in readings for c in cases()]
+
+
+def rechoose_means(table) -> dict:
+    """Mean pick-and-place MAE (q) over the Table I/II cases at each κ_σ on the re-choosing robot."""
+    t = table[(table.robot == PLAN["rechoose_on"]) & (table.reading == "pick_and_place") & (table.controller == "aic")
+              & table.table.isin(["I", "II"]) & table.updates.isin(["grid", "chosen"])]
+    return {float(k): float(v) for k, v in t.groupby("kappa_sigma").mae_q.mean().items()}
+
+
+# ============================================================================ the facts
+def _mae(table, robot, reading, case: Case, updates, metric="mae_q"):
+    t = table[(table.robot == robot) & (table.reading == reading) & (table.controller == "aic")
+              & (table.table == case.table) & (table.value == case.value) & (table.updates == updates)]
+    return float(t[metric].iloc[0]) if len(t) else math.nan
+
+
+def trends(table, robot, reading, updates="chosen", metric="mae_q") -> dict:
+    """The paper's trends on one robot and reading: the no-update rise over Σ_μ⁻¹, the
+    with/without ratios at Σ_μ⁻¹ = 0.5 and τ⁻¹ = 3, the mean payload ratio; the paper's beside."""
+    t1 = [c for c in cases() if c.table == "I"]
+    t2_worst = max((c for c in cases() if c.table == "II"), key=lambda c: c.value)
+    payloads = [c for c in cases() if c.table == "III"]
+
+    def m(c, u):
+        return _mae(table, robot, reading, c, u, metric)
+
+    no = [m(c, "none") for c in t1]
+    ratio = {c: m(c, updates) / m(c, "none") for c in (t1[-1], t2_worst, *payloads)}
+    paper_no = [c.paper[0] for c in t1]
+    return {
+        "robot": robot, "reading": reading, "tuned": no[0], "paper_tuned": paper_no[0],
+        "rise": no[-1] / no[0], "paper_rise": paper_no[-1] / paper_no[0],
+        "rising": bool(all(b > a for a, b in zip(no, no[1:]))),
+        "ratio_sigma": ratio[t1[-1]], "paper_ratio_sigma": t1[-1].paper[1] / t1[-1].paper[0],
+        "ratio_tau": ratio[t2_worst], "paper_ratio_tau": t2_worst.paper[1] / t2_worst.paper[0],
+        "ratio_payload": float(np.mean([ratio[c] for c in payloads])),
+        "paper_ratio_payload": float(np.mean([c.paper[1] / c.paper[0] for c in payloads])),
+        "with_updates_max": max(m(c, updates) for c in cases()),
+        "milder": bool(ratio[t1[-1]] < 1 and ratio[t2_worst] < 1),
+        "labels": {"sigma": t1[-1].label, "tau": t2_worst.label},
+    }
+
+
+def case_table(table, robot, reading, updates="chosen") -> list[dict]:
+    """Tables I–III on one robot and reading: per case, the paper's and our four MAEs, without and with updates."""
+    rows = []
+    for c in cases():
+        r = {"table": c.table, "label": c.label, "paper": c.paper, "paper_ratio": c.paper[1] / c.paper[0]}
+        for metric in ("mae_q", "mae_q_shown", "mae_mu", "mae_mu_shown"):
+            no, yes = (_mae(table, robot, reading, c, u, metric) for u in ("none", updates))
+            r[metric] = (no, yes, yes / no)
+        rows.append(r)
+    return rows
+
+
+def controllers_table(table) -> list[dict]:
+    """Table III's controllers: MAE (q) per payload on each robot they were re-run on."""
+    t = table[table.controller != "aic"]
+    rows = []
+    for name in dict.fromkeys(t.controller):
+        row = {"name": name, "robots": {}}
+        for robot in dict.fromkeys(t.robot):
+            s = t[(t.controller == name) & (t.robot == robot)].sort_values("value")
+            row["robots"][robot] = {"mae": s.mae_q.tolist(), "status": s.status.tolist(),
+                                    "effort_limited": int(s.effort_limited_steps.sum())}
+        rows.append(row)
+    return rows
+
+
+def facts(table, meta) -> dict:
+    """Everything the report states, computed from the table."""
+    robots = list(dict.fromkeys(table.robot))
+    readings = list(dict.fromkeys(table.reading))
+    summary = {reading: [trends(table, r, reading) for r in robots] for reading in readings}
+    rechoose = PLAN["rechoose_on"]
+    summary_rechosen = {reading: trends(table, rechoose, reading, updates="rechosen") for reading in readings}
+    appear = {reading: [t["robot"] for t in rows if t["rising"]] for reading, rows in summary.items()}
+    milder = {reading: [t["robot"] for t in rows if t["milder"]] for reading, rows in summary.items()}
+    return {
+        "robots": robots, "readings": readings, "summary": summary, "summary_rechosen": summary_rechosen,
+        "appear": appear, "milder": milder,
+        "cases": {reading: {r: case_table(table, r, reading) for r in ("ideal", rechoose) if r in robots}
+                  for reading in readings},
+        "cases_rechosen": {reading: case_table(table, rechoose, reading, updates="rechosen") for reading in readings},
+        "controllers": controllers_table(table), **meta,
+    }
+
+
+# ============================================================================ outputs
+def plot_ratios(f: dict, path: str) -> None:
+    """Bars per robot of the three paper trends, one row per reading; the paper's value dashed."""
+    from drake_aic.experiments.figures import plt, save
+
+    keys = (("rise", "no updates: MAE(Σ_μ⁻¹ = 0.5) / MAE(0.1)"), ("ratio_sigma", "with / without updates, Σ_μ⁻¹ = 0.5"),
+            ("ratio_tau", "with / without updates, τ⁻¹ = 3"))
+    fig, axes = plt.subplots(len(f["readings"]), 3, figsize=(12, 3.2 * len(f["readings"])), squeeze=False)
+    for row, reading in zip(axes, f["readings"]):
+        rows = f["summary"][reading]
+        for ax, (key, title) in zip(row, keys):
+            values = [r[key] for r in rows]
+            ax.bar(range(len(rows)), values, color=["C0" if np.isfinite(v) else "C3" for v in values])
+            ax.axhline(rows[0][f"paper_{key}"], color="k", ls="--", lw=1, label="paper")
+            ax.axhline(1.0, color="0.5", lw=0.8)
+            ax.set_xticks(range(len(rows)), [r["robot"] for r in rows], rotation=35, ha="right", fontsize=8)
+            ax.set_yscale("log")
+            ax.set_title(f"{title}\n({reading.replace('_', '-')})", fontsize=9)
+            ax.grid(alpha=0.3, axis="y")
+            ax.legend(fontsize=7)
+    save(fig, path)
+
+
+def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, scheduler: str | None = None,
+              quick: bool = False) -> None:
+    """Runs the study; writes the table, the facts, the figure into ``out_dir`` and the report."""
+    import importlib.metadata
+
+    from drake_aic.experiments.report import render
+    from drake_aic.outputs import write_atomic, write_json
+
+    start = time.perf_counter()
+    table, meta = run_all(workers=workers, scheduler=scheduler, quick=quick)
+    os.makedirs(out_dir, exist_ok=True)
+    write_atomic(os.path.join(out_dir, f"{RESULTS}.parquet"), lambda p: table.to_parquet(p, index=False))
+    write_atomic(os.path.join(out_dir, f"{RESULTS}.csv"), lambda p: table.to_csv(p, index=False))
+    f = facts(table, meta)
+    write_json(os.path.join(out_dir, FACTS_JSON), f)
+    plot_ratios(f, os.path.join(out_dir, FIGURE))
+    rel = os.path.relpath(os.path.abspath(out_dir), os.path.dirname(os.path.abspath(markdown_path)))
+    text = render("fidelity.md", f=f, plan=PLAN, chosen=CHOSEN, quick=quick, runs=len(table), figure=f"{rel}/{FIGURE}",
+                  table_path=f"{rel}/{RESULTS}.csv", wall=time.perf_counter() - start, cpu=float(table.wall_time.sum()),
+                  drake=importlib.metadata.version("drake"), robot_changes=PLAN["robots"], readings=PLAN["readings"],
+                  shown=[j + 1 for j in PLAN["shown_joints"]])
+
+    def write(path):
+        with open(path, "w") as out:
+            out.write(text)
+
+    write_atomic(markdown_path, write)
+    print(f"wrote {markdown_path} and {out_dir}/ ({len(table)} runs, {(time.perf_counter() - start) / 60:.1f} min)")
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--out", default="docs/fidelity", help="folder for the table, the facts and the figure")
+    parser.add_argument("--markdown", help="report path (default: fidelity.md beside --out)")
+    parser.add_argument("--workers", type=int, default=None, help="embedded cluster's worker processes")
+    parser.add_argument("--scheduler", default=None, help="an existing Dask scheduler, tcp://HOST:PORT")
+    parser.add_argument("--quick", action="store_true", help="shortened runs to check the pipeline (not the results)")
+    args = parser.parse_args(argv)
+    markdown = args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "fidelity.md")
+    reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
