@@ -37,6 +37,7 @@ longer mentions the target and the estimator is a filter in generalised
 coordinates.
 """
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -95,6 +96,13 @@ def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionEr
     )
 
 
+def log(x):
+    """ln x: the C library's for a float (numpy's vectorised log can differ from it in the
+    last bit, and the compiled copy of this module uses the C library's), the scalar's
+    own for AutoDiffXd and Expression."""
+    return math.log(x) if isinstance(x, float) else np.log(x)
+
+
 def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (5), up to its constant.
 
@@ -103,9 +111,10 @@ def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool 
     """
     total = 0.0
     for e, p in zip(errors, precisions):
-        total = total + (p * e) @ e
-        if log_det:
-            total = total - np.log(p).sum()
+        for i in range(len(e)):  # one scalar order for numpy, numba and the symbolic scalars
+            total = total + p[i] * e[i] * e[i]
+            if log_det:
+                total = total - log(p[i])
     return 0.5 * total
 
 

@@ -21,7 +21,7 @@ Per tick: the estimator and the learner are one discrete-update callback each
 controller is one output callback (its core is stateless: a_{k+1} is computed
 from the held a_k and sent at once, and the hold stores it in C++). The outputs
 read only when logged (``prediction_errors``, ``free_energy``,
-``equivalent_pid_gains``) are Python output ports, cached by Drake.
+``equivalent_pid_gains``) are Python output ports, cached by Drake, each one kernel call.
 
 The numeric parameters (gains, Σ_μ⁻¹, bounds, learning rates) stay Context
 parameters (of the inner ``parameters`` source), addressed by name through the
@@ -36,7 +36,6 @@ import numpy as np
 from pydrake.systems.framework import Diagram, DiagramBuilder, LeafSystem
 from pydrake.systems.primitives import ConstantVectorSource, LinearSystem, Selector, SelectorParams
 
-from drake_aic import free_energy as fe
 from drake_aic._systems import per_joint
 from drake_aic.fast import compiled as kernels
 
@@ -156,12 +155,8 @@ class _EstimatorCore(LeafSystem):
         output.set_value(kernels.estimator_errors(self._u.Eval(context), self._x(context), self._n, self._pid, self._any_pid))
 
     def _calc_free_energy(self, context, output):
-        n = self._n
-        e = self._errors_port.Eval(context)  # cached: logged alongside
-        errors = fe.PredictionErrors(e[:n], e[n : 2 * n], e[2 * n : 3 * n], e[3 * n :])
-        u = self._u.Eval(context)
-        precisions = fe.Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], u[7 * n : 8 * n], u[8 * n :])
-        output.set_value([fe.free_energy(errors, precisions, log_det=self._log_det)])
+        u, x = self._u.Eval(context), self._x(context)
+        output.set_value([kernels.estimator_free_energy(u, x, self._n, self._pid, self._any_pid, self._log_det)])
 
     def _step(self, context):
         return kernels.estimator_step(self._u.Eval(context), self._x(context), self._h, self._n, self._pid, self._any_pid)

@@ -9,8 +9,8 @@ calls into one Euler step per block, in the same order of operations as the
 reference blocks, so the results are the same to the last bit (numba compiles
 without ``fastmath``: no reassociation, no fused multiply-add).
 
-``free_energy`` itself (a dot product, and only evaluated when its port is
-logged) is not compiled: the fast estimator calls the numpy function.
+``free_energy`` is written as one scalar loop (no ``@``: numba's needs SciPy's
+BLAS), so numpy, numba and the symbolic scalars add its terms in the same order.
 
 numba's file cache (``cache=True``) keeps the machine code between processes.
 It is written to ``$NUMBA_CACHE_DIR`` when that is set, else beside the source
@@ -20,6 +20,7 @@ load, :data:`AVAILABLE` is False and :func:`drake_aic.diagram.build_diagram` use
 the reference blocks (slower, same results).
 """
 
+import math
 import types
 
 import numpy as np
@@ -51,6 +52,7 @@ FUNCTIONS = (
     "pid_limit_belief",
     "pid_limit_errors",
     "equivalent_pid_gains",
+    "free_energy",
 )
 
 
@@ -59,8 +61,10 @@ def _jit(function):
 
 
 def _compile(module, names) -> dict:
-    """{name: compiled copy of module.name}; each copy's globals hold the compiled callees."""
-    namespace = dict(vars(module))
+    """{name: compiled copy of module.name}; each copy's globals hold the compiled callees
+    (and ``log`` is ``math.log``, which numba compiles to the C library's, as the module's
+    ``log`` is for floats)."""
+    namespace = dict(vars(module), log=math.log)
     for name in names:
         f = getattr(module, name)
         copy = types.FunctionType(f.__code__, namespace, name, f.__defaults__, f.__closure__)
@@ -81,6 +85,7 @@ tau_inv_rate = _fe["tau_inv_rate"]
 pid_limit_belief = _fe["pid_limit_belief"]
 pid_limit_errors = _fe["pid_limit_errors"]
 equivalent_pid_gains = _fe["equivalent_pid_gains"]
+free_energy = _fe["free_energy"]
 Belief, PredictionErrors, Precisions = fe.Belief, fe.PredictionErrors, fe.Precisions
 
 
@@ -126,6 +131,13 @@ def estimator_errors(u, x, n, pid, any_pid):
     """The ``prediction_errors`` port [ε_o; ε_o'; ε_μ; ε_μ']."""
     e = _estimator_terms(u, x, n, pid, any_pid)[2]
     return np.concatenate((e.o, e.o_prime, e.mu, e.mu_prime))
+
+
+def estimator_free_energy(u, x, n, pid, any_pid, log_det):
+    """The ``free_energy`` port: F of the port's prediction errors and the precisions."""
+    errors = _estimator_terms(u, x, n, pid, any_pid)[2]
+    precisions = Precisions(u[3 * n : 4 * n], u[4 * n : 5 * n], u[7 * n : 8 * n], u[8 * n :])
+    return free_energy(errors, precisions, log_det)
 
 
 def estimator_step(u, x, h, n, pid, any_pid):
@@ -216,6 +228,7 @@ def torque_limit_step(request, x, step, effort, n):
 _estimator_terms = _jit(_estimator_terms)
 estimator_belief = _jit(estimator_belief)
 estimator_errors = _jit(estimator_errors)
+estimator_free_energy = _jit(estimator_free_energy)
 estimator_step = _jit(estimator_step)
 controller_step = _jit(controller_step)
 learner_step = _jit(learner_step)
