@@ -25,7 +25,8 @@ What is run (all on the same Panda plant and diagram builder):
   the kd = 0 PID cannot be stabilised on this arm, a full PID with all three
   closed-loop poles of M_jj s³ + kd s² + kp s + ki at −ω.
 * **Drake's InverseDynamicsController** (``controller: inverse_dynamics``, computed
-  torque on the payload-free model), critically damped: kp = ω², kd = 2ζω, ki = 0.
+  torque on the payload-free model) with the full PID's rule in accelerations:
+  kp = 3ω², ki = ω³, kd = 3ω.
 * Table III, "all controllers tuned to perform alike with no payload": each
   controller's one free scale is found by :func:`gain_search` so that its no-payload
   pick-and-place MAE equals the AIC-without-updates one within ``match_tolerance``.
@@ -216,10 +217,11 @@ def tunings(scenario, m_diag) -> list[Tuning]:
                "kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω (closed-loop poles of M_jj s³ + kd s² + kp s + ki at −ω)",
                *rng("pid3"), lambda w: {"controller": "pid", "kp": _floats(3 * m_diag * w**2),
                                         "ki": _floats(m_diag * w**3), "kd": _floats(3 * m_diag * w)}),
-        Tuning("idc", "Drake InverseDynamicsController (computed torque), critically damped", "ω (rad/s)",
-               f"kp = ω², kd = 2ζω, ki = 0 (accelerations, ζ = {PD_ZETA:g}), on the payload-free model",
-               *rng("idc"), lambda w: {"controller": "inverse_dynamics", "kp": [float(w**2)],
-                                       "kd": [float(2 * PD_ZETA * w)]}),
+        Tuning("idc", "Drake InverseDynamicsController (computed torque)", "ω (rad/s)",
+               "kp = 3ω², ki = ω³, kd = 3ω (accelerations: the full PID's rule with M = I, since computed torque "
+               "multiplies by M(q)), on the payload-free model",
+               *rng("idc"), lambda w: {"controller": "inverse_dynamics", "kp": [float(3 * w**2)],
+                                       "ki": [float(w**3)], "kd": [float(3 * w)]}),
     ]
 
 

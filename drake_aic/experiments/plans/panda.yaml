@@ -55,7 +55,7 @@ search:
   pid: {lo: 0.1, hi: 1.0, nominal: 1.0}
   pd: {lo: 0.5, hi: 8.0}
   pid3: {lo: 0.5, hi: 8.0}
-  idc: {lo: 0.5, hi: 8.0}      # Drake's InverseDynamicsController, kp = ω², kd = 2ζω
+  idc: {lo: 0.5, hi: 4.0}      # Drake's InverseDynamicsController, kp = 3ω², ki = ω³, kd = 3ω (ω = 6 hits the effort limits)
 
 # Fig. 6: the step from home to the goal that moves every joint (Center moves only
 # joints 2 and 4 by more than 0.04 rad), at Σ_μ⁻¹ = 0.3 I.
@@ -80,3 +80,4 @@ tuned_scales:
   pid: 1.0
   pd: 1.5493707411987505
   pid3: 1.286435960363536
+  idc: 1.1402564834355948
