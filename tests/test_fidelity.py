@@ -83,3 +83,10 @@ def test_reproduce_fidelity_quick_reports_its_own_runs(quick):
     ideal = facts["summary"]["pick_and_place"][0]
     assert f"| ideal | {ideal['tuned']:.4f} | {ideal['rise']:.2f} |" in report
     assert (quick / "fidelity" / fidelity.FIGURE).stat().st_size > 0
+
+
+def test_the_report_re_renders_from_its_saved_table(quick):
+    again = quick / "again.md"
+    fidelity.write_report(str(quick / "fidelity"), str(again))
+    # Beside the first, so the same relative links: the same report, byte for byte.
+    assert again.read_text() == (quick / "fidelity.md").read_text()

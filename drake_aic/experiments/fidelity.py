@@ -17,9 +17,10 @@ real robot's imperfections, one at a time and together, in both readings of the 
 * **Table III's tuned controllers** (tuned on the ideal robot) re-run on the ideal and the
   ``franka_like`` robot.
 
-It writes ``results.parquet`` / ``results.csv`` (one row a run), ``fidelity.json`` (the
-facts the report states) and a figure into ``--out``, and the report from
-``templates/fidelity.md``.
+It writes ``results.parquet`` / ``results.csv`` (one row a run), ``run.json`` (what the
+run chose), ``fidelity.json`` (the facts the report states) and a figure into ``--out``,
+and the report from ``templates/fidelity.md``; ``python -m drake_aic.experiments.fidelity
+--report-only`` re-renders the last three from the saved table.
 """
 
 from __future__ import annotations
@@ -41,8 +42,12 @@ PANDA = panda_experiments.PLAN
 CHOSEN = (PANDA["chosen"]["kappa_sigma"], PANDA["chosen"]["kappa_tau"])
 TABLES = {"I": "table_I", "II": "table_II", "III": "table_III"}
 RESULTS = "results"  # results.parquet, results.csv
-FACTS_JSON = "fidelity.json"
+FACTS_JSON = "fidelity.json"  # the facts the report states
+RUN_JSON = "run.json"  # what the run chose and how long it took (the report's other inputs)
 FIGURE = "fidelity_ratios.png"
+#: A robot's updates count as destabilising when their largest MAE over the cases exceeds
+#: this multiple of the largest without updates (the report gives both numbers).
+UNSTABLE = 2.0
 
 
 @dataclass(frozen=True)
@@ -222,6 +227,8 @@ def trends(table, robot, reading, updates="chosen", metric="mae_q") -> dict:
         "ratio_payload": float(np.mean([ratio[c] for c in payloads])),
         "paper_ratio_payload": float(np.mean([c.paper[1] / c.paper[0] for c in payloads])),
         "with_updates_max": max(m(c, updates) for c in cases()),
+        "no_updates_max": max(m(c, "none") for c in cases()),
+        "destabilized": bool(max(m(c, updates) for c in cases()) > UNSTABLE * max(m(c, "none") for c in cases())),
         "milder": bool(ratio[t1[-1]] < 1 and ratio[t2_worst] < 1),
         "labels": {"sigma": t1[-1].label, "tau": t2_worst.label},
     }
@@ -262,9 +269,10 @@ def facts(table, meta) -> dict:
     summary_rechosen = {reading: trends(table, rechoose, reading, updates="rechosen") for reading in readings}
     appear = {reading: [t["robot"] for t in rows if t["rising"]] for reading, rows in summary.items()}
     milder = {reading: [t["robot"] for t in rows if t["milder"]] for reading, rows in summary.items()}
+    destabilized = {reading: [t["robot"] for t in rows if t["destabilized"]] for reading, rows in summary.items()}
     return {
         "robots": robots, "readings": readings, "summary": summary, "summary_rechosen": summary_rechosen,
-        "appear": appear, "milder": milder,
+        "appear": appear, "milder": milder, "destabilized": destabilized, "unstable_factor": UNSTABLE,
         "cases": {reading: {r: case_table(table, r, reading) for r in ("ideal", rechoose) if r in robots}
                   for reading in readings},
         "cases_rechosen": {reading: case_table(table, rechoose, reading, updates="rechosen") for reading in readings},
@@ -297,10 +305,7 @@ def plot_ratios(f: dict, path: str) -> None:
 
 def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, scheduler: str | None = None,
               quick: bool = False) -> None:
-    """Runs the study; writes the table, the facts, the figure into ``out_dir`` and the report."""
-    import importlib.metadata
-
-    from drake_aic.experiments.report import render
+    """Runs the study, writes the table and the run's facts into ``out_dir``, then the report."""
     from drake_aic.outputs import write_atomic, write_json
 
     start = time.perf_counter()
@@ -308,21 +313,41 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, s
     os.makedirs(out_dir, exist_ok=True)
     write_atomic(os.path.join(out_dir, f"{RESULTS}.parquet"), lambda p: table.to_parquet(p, index=False))
     write_atomic(os.path.join(out_dir, f"{RESULTS}.csv"), lambda p: table.to_csv(p, index=False))
+    write_json(os.path.join(out_dir, RUN_JSON), {**meta, "quick": quick, "wall": time.perf_counter() - start})
+    write_report(out_dir, markdown_path)
+
+
+def write_report(out_dir: str, markdown_path: str) -> None:
+    """The facts, the figure and the report from the table and the run facts saved in
+    ``out_dir`` (``--report-only`` re-renders them without running anything)."""
+    import importlib.metadata
+    import json
+
+    import pandas as pd
+
+    from drake_aic.experiments.report import render
+    from drake_aic.outputs import write_atomic, write_json
+
+    table = pd.read_parquet(os.path.join(out_dir, f"{RESULTS}.parquet"))
+    with open(os.path.join(out_dir, RUN_JSON)) as saved:
+        run = json.load(saved)
+    meta = {k: run[k] for k in ("rechosen_kappa_sigma", "workers")}
+    meta["rechoose_means"] = {float(k): v for k, v in run["rechoose_means"].items()}
     f = facts(table, meta)
     write_json(os.path.join(out_dir, FACTS_JSON), f)
     plot_ratios(f, os.path.join(out_dir, FIGURE))
     rel = os.path.relpath(os.path.abspath(out_dir), os.path.dirname(os.path.abspath(markdown_path)))
-    text = render("fidelity.md", f=f, plan=PLAN, chosen=CHOSEN, quick=quick, runs=len(table), figure=f"{rel}/{FIGURE}",
-                  table_path=f"{rel}/{RESULTS}.csv", wall=time.perf_counter() - start, cpu=float(table.wall_time.sum()),
-                  drake=importlib.metadata.version("drake"), robot_changes=PLAN["robots"], readings=PLAN["readings"],
-                  shown=[j + 1 for j in PLAN["shown_joints"]])
+    text = render("fidelity.md", f=f, plan=PLAN, chosen=CHOSEN, quick=run["quick"], runs=len(table),
+                  figure=f"{rel}/{FIGURE}", table_path=f"{rel}/{RESULTS}.csv", wall=run["wall"],
+                  cpu=float(table.wall_time.sum()), drake=importlib.metadata.version("drake"),
+                  robot_changes=PLAN["robots"], readings=PLAN["readings"], shown=[j + 1 for j in PLAN["shown_joints"]])
 
     def write(path):
         with open(path, "w") as out:
             out.write(text)
 
     write_atomic(markdown_path, write)
-    print(f"wrote {markdown_path} and {out_dir}/ ({len(table)} runs, {(time.perf_counter() - start) / 60:.1f} min)")
+    print(f"wrote {markdown_path} and {out_dir}/ ({len(table)} runs)")
 
 
 def main(argv=None) -> int:
@@ -332,9 +357,14 @@ def main(argv=None) -> int:
     parser.add_argument("--workers", type=int, default=None, help="embedded cluster's worker processes")
     parser.add_argument("--scheduler", default=None, help="an existing Dask scheduler, tcp://HOST:PORT")
     parser.add_argument("--quick", action="store_true", help="shortened runs to check the pipeline (not the results)")
+    parser.add_argument("--report-only", action="store_true",
+                        help="re-render the facts, figure and report from the table already in --out (no runs)")
     args = parser.parse_args(argv)
     markdown = args.markdown or os.path.join(os.path.dirname(os.path.abspath(args.out)), "fidelity.md")
-    reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
+    if args.report_only:
+        write_report(args.out, markdown)
+    else:
+        reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
     return 0
 
 
