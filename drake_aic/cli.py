@@ -145,9 +145,12 @@ def cmd_reproduce(args):
         reproduce_faults(args.out, markdown)
         print(f"wrote figures into {args.out} and {markdown}")
         return
-    markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "msd.md" if args.plant == "msd" else "results.md")
+    reports = {"msd": "msd.md", "tau": "tau.md"}
+    markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), reports.get(args.plant, "results.md"))
     if args.plant == "msd":
         from drake_aic.experiments.msd import reproduce
+    elif args.plant == "tau":
+        from drake_aic.experiments.tau import reproduce
     else:
         from drake_aic.experiments.panda import reproduce
     reproduce(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
@@ -300,9 +303,9 @@ def build_parser():
     p.add_argument("--max-depth", type=_depth, default=1, help="subdiagram depth to expand (default 1)")
     p.set_defaults(func=cmd_diagram)
 
-    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda) the stability maps or the fault study")
-    p.add_argument("plant", choices=list(PLANTS) + ["stability", "faults"])
-    p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md / stability.md / faults.md)")
+    p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda), the stability maps, the fault study or the τ⁻¹ study")
+    p.add_argument("plant", choices=list(PLANTS) + ["stability", "faults", "tau"])
+    p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md / stability.md / faults.md / tau.md)")
     p.add_argument("--quick", action="store_true", help="short runs and small grids to check the pipeline (not the results)")
     p.add_argument("--workers", type=int, default=None, help="worker processes of the embedded cluster (default: one per core)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",

@@ -165,6 +165,24 @@ def tau_inv_rate(errors: PredictionErrors, precisions: Precisions, belief: Belie
     return -kappa_tau * gradient_tau_inv(errors, precisions, belief, mu_d)
 
 
+# The rate convention of the authors' mass-spring-damper script
+# (MoBaioumy/active_inference_panda_paper, examples/mass_spring_damper/main.py) and of the
+# printed eq. (12): ∂F/∂τ⁻¹ written with a factor 2, the precision gradient without the ½,
+# so both of its flows are −2 κ times the gradient of F. The same behaviour here needs
+# κ (ours) = AUTHORS_RATE_FACTOR · κ (authors'), for κ_τ and κ_σ (docs/equations.md §5).
+AUTHORS_RATE_FACTOR = 2.0
+
+
+def rate_from_authors(kappa_authors):
+    """κ_τ or κ_σ in this project's convention from a rate in the authors' (docs/equations.md §5)."""
+    return AUTHORS_RATE_FACTOR * kappa_authors
+
+
+def rate_to_authors(kappa):
+    """κ_τ or κ_σ of this project in the authors' convention (the inverse of :func:`rate_from_authors`)."""
+    return kappa / AUTHORS_RATE_FACTOR
+
+
 def pid_limit_belief(mu_d) -> Belief:
     """The belief in the τ⁻¹ → ∞ limit: μ = μ_d, μ' = μ'' = 0 (paper §IV-D/E)."""
     zero = 0.0 * mu_d

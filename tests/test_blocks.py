@@ -384,6 +384,49 @@ def test_learner_one_step_matches_closed_form(learn, log_det):
     np.testing.assert_array_equal(lrn.GetOutputPort("tau_inverse").Eval(ctx), TAU0)
 
 
+def _authors_step(j, kappa_tau_inv, k_omega, dt=H):
+    """One step of the learner as the authors' script writes it (MoBaioumy/active_inference_panda_paper,
+    examples/mass_spring_damper/main.py at 47503156c4b2924050ab7d27b8c524480a868ca0, its names): τ⁻¹ and
+    Σ_o⁻¹, Σ_o'⁻¹ of joint j, before the script's bounds (the values here stay inside them)."""
+    x_target, mu, mu_p, mu_pp = MU_D[j], MU[j], MU_PRIME[j], MU_PP[j]
+    tau_inv, sigma_mu0_inv, sigma_mu1_inv = TAU0[j], P_MU[j], P_MU_PRIME[j]
+    sigma_obs0_inv, sigma_obs1_inv = SIGMA_O_INV0[j], SIGMA_OP_INV0[j]
+    eps_obs, eps_obs_p = O[j] - mu, O_PRIME[j] - mu_p
+    df_dtau_inv = (-2 * sigma_mu0_inv * (x_target - mu) * (mu_p - tau_inv * (x_target - mu))
+                   + 2 * sigma_mu1_inv * (mu_pp + tau_inv * mu_p) * mu_p)
+    return (
+        tau_inv - kappa_tau_inv * df_dtau_inv * dt,
+        sigma_obs0_inv - dt * k_omega * (-1 / sigma_obs0_inv + eps_obs**2),
+        sigma_obs1_inv - dt * k_omega * (-1 / sigma_obs1_inv + eps_obs_p**2),
+    )
+
+
+def test_learner_at_the_converted_rate_takes_the_authors_step():
+    """κ (ours) = AUTHORS_RATE_FACTOR · κ (script) gives the script's step; κ (ours) = κ (script) does not."""
+    from drake_aic.free_energy import AUTHORS_RATE_FACTOR, rate_from_authors
+
+    assert AUTHORS_RATE_FACTOR == 2.0
+    kappa_tau_script, kappa_sigma_script = [1.5, 0.25], [1.0, 2.5]
+    script = np.array([_authors_step(j, kappa_tau_script[j], kappa_sigma_script[j]) for j in range(N)])
+
+    def step(kappa_tau, kappa_sigma):
+        lrn = make_learner(("tau", "sensory_precision"), kappa_tau=kappa_tau, kappa_sigma=kappa_sigma,
+                           tau_inv_min=[0.0, 0.0], precision_min=[1e-9, 1e-9], precision_max=[1e9, 1e9])
+        ctx = lrn.CreateDefaultContext()
+        fix_learner_inputs(lrn, ctx)
+        update = lrn.EvalUniquePeriodicDiscreteUpdate(ctx)
+        p, tau = update.get_vector(0).CopyToVector(), update.get_vector(1).CopyToVector()
+        return np.column_stack([tau, p[:N], p[N:]])
+
+    converted = step([rate_from_authors(k) for k in kappa_tau_script], [rate_from_authors(k) for k in kappa_sigma_script])
+    np.testing.assert_allclose(converted, script, rtol=0, atol=1e-14)
+    unconverted = step(kappa_tau_script, kappa_sigma_script)
+    start = np.column_stack([TAU0, SIGMA_O_INV0, SIGMA_OP_INV0])
+    # Same rate number: half of the script's step, for every entry.
+    np.testing.assert_allclose(unconverted - start, 0.5 * (script - start), rtol=1e-12)
+    assert np.min(np.abs(script - start)) > 1e-4
+
+
 def test_learner_projection():
     """Requests beyond [precision_min, precision_max] and below tau_inv_min are projected."""
     # Larger sensory errors than the shared inputs: ε_o = (1.9, 3.2), ε_o' = (0.05, 0.1).

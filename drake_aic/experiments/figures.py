@@ -204,3 +204,53 @@ def plot_error_traces(panels, path, *, suptitle, cols=3):
     ncol = min(cols, len(handles))
     fig.legend(list(handles.values()), list(handles), loc="lower center", ncol=ncol, fontsize=8)
     save(fig, path, rect=(0, 0.015 + 0.25 * math.ceil(len(handles) / ncol) / fig.get_figheight(), 1, 1))
+
+
+# ---------------------------------------------------------------------------- τ⁻¹ learning (docs/tau.md)
+def plot_tau_grid(grid, panels, path, *, title):
+    """One column a case: MAE against κ_τ (τ⁻¹ only, both; no learning and Σ_o⁻¹ only as
+    lines; diverged runs as red crosses) above τ⁻¹ at the end and its range over the run."""
+    fig, axes = plt.subplots(2, len(panels), figsize=(3.3 * len(panels), 6.0), squeeze=False, sharex=True)
+    for (top, bottom), p in zip(axes.T, panels):
+        top.semilogx(grid, p["tau"], "o-", color="tab:blue", label="τ⁻¹ only")
+        top.semilogx(grid, p["both"], "s--", color="tab:purple", label="τ⁻¹ and Σ_o⁻¹")
+        top.axhline(p["fixed"], color="k", lw=1.2, label="no learning")
+        top.axhline(p["sigma"], color="tab:green", ls=":", lw=1.5, label="Σ_o⁻¹ only")
+        finite = [v for v in p["tau"] + p["both"] + [p["fixed"], p["sigma"]] if np.isfinite(v)]
+        for k, _ in p["diverged"]:
+            top.plot(k, max(finite), "x", color="tab:red", ms=9, mew=2, label="diverged")
+        top.set_title(p["label"])
+        top.set_ylabel("MAE")
+        top.grid(alpha=0.3, which="both")
+        bottom.fill_between(grid, p["tau_min"], p["tau_max"], color="tab:blue", alpha=0.2, label="τ⁻¹ range over the run (τ⁻¹ only)")
+        bottom.semilogx(grid, p["tau_end"], "o-", color="tab:blue", label="τ⁻¹ at the end (τ⁻¹ only)")
+        bottom.semilogx(grid, p["both_end"], "s--", color="tab:purple", label="τ⁻¹ at the end (both)")
+        bottom.set_xlabel("κ_τ (1/s)")
+        bottom.set_ylabel("τ⁻¹ (1/s, mean over joints)")
+        bottom.grid(alpha=0.3, which="both")
+    for row in axes:
+        handles = dict(zip(*reversed(row[0].get_legend_handles_labels())))
+        row[0].legend(list(handles.values()), list(handles), fontsize=7)
+    fig.suptitle(title)
+    save(fig, path)
+
+
+def plot_tau_fig5(panels, path):
+    """The paper's Fig. 5 cases with a high initial τ⁻¹: x(t) and τ⁻¹(t), without learning
+    and learning τ⁻¹ at each κ_τ. panels: (label, fixed run, [(κ_τ, run)])."""
+    fig, axes = plt.subplots(2, len(panels), figsize=(6.5 * len(panels), 6.5), squeeze=False, sharex=True)
+    for (top, bottom), (label, fixed, learned) in zip(axes.T, panels):
+        colors = plt.cm.viridis(np.linspace(0.0, 0.9, len(learned)))
+        top.plot(fixed.data["t"], fixed.data["q"][0], color="k", lw=1.8, label="no learning")
+        bottom.plot(fixed.data["t"], fixed.data["tau_inverse"][0], color="k", lw=1.8, label="no learning")
+        for (k, run), color in zip(learned, colors):
+            top.plot(run.data["t"], run.data["q"][0], color=color, lw=1.0, label=f"learning τ⁻¹, κ_τ = {k:g}")
+            bottom.plot(run.data["t"], run.data["tau_inverse"][0], color=color, lw=1.0, label=f"κ_τ = {k:g}")
+        _target(top, fixed)
+        top.set_title(label)
+        _axes_labels(top)
+        _axes_labels(bottom, "τ⁻¹ (1/s)")
+        bottom.axhline(fixed.scenario.tau_inv_min[0], color="gray", ls=":", lw=1, label="lower bound")
+        bottom.legend(fontsize=7)
+    fig.suptitle("mass-spring-damper, high initial τ⁻¹ (the paper's Fig. 5): without and with learning τ⁻¹")
+    save(fig, path)
