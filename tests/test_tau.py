@@ -93,3 +93,17 @@ def test_a_grid_without_the_chosen_rate_is_refused(monkeypatch):
     monkeypatch.setitem(tau.PLAN, "panda", {"kappa_tau_grid": [0.1, 1.0]})
     with pytest.raises(ValueError, match="plans/tau.yaml.*chosen κ_τ = 0.01"):
         tau.kappa_tau_grid("panda")
+
+
+def test_the_committed_report_renders_from_the_committed_table(tmp_path):
+    """docs/tau.md is templates/tau.md filled from docs/tau/tau_runs.json (all but its line of run times)."""
+    import pathlib
+
+    repo = pathlib.Path(__file__).resolve().parents[1]
+    (tmp_path / "tau").mkdir()
+    (tmp_path / "tau" / "tau_runs.json").write_text((repo / "docs" / "tau" / "tau_runs.json").read_text())
+    tau.report_from_table(str(tmp_path / "tau"), str(tmp_path / "tau.md"), cpu_min=0.0, wall_min=0.0)
+    ours = (tmp_path / "tau.md").read_text().splitlines()
+    committed = (repo / "docs" / "tau.md").read_text().splitlines()
+    assert len(ours) == len(committed)
+    assert [i for i, (a, b) in enumerate(zip(ours, committed)) if a != b] == [2]

@@ -33,6 +33,7 @@ MODE_LABELS = {"fixed": "no learning", "sigma": "Σ_o⁻¹ only", "tau": "τ⁻�
 CASE_LABELS = {"sigma_mu_inv": "Σ_μ⁻¹", "tau_inv": "τ⁻¹(0)"}
 KEEP = ("t", "q", "target", "tau_inverse")  # the msd's trajectories, for the Fig. 5 figure
 RUNS_FILE = "tau_runs"
+FIGURES = {"msd": "tau_msd_grid.png", "panda": "tau_panda_grid.png", "fig5": "tau_msd_fig5.png"}
 
 
 @dataclass(frozen=True)
@@ -169,10 +170,20 @@ def reproduce(out_dir: str, markdown_path: str, *, workers=None, scheduler=None,
             cpu += seconds
     write_table(records, out_dir)
     numbers = {plant: analyse(records, plant, quick) for plant in PLANTS}
-    figures = write_figures(numbers, trajectories["msd"], out_dir, quick)
+    write_figures(numbers, trajectories["msd"], out_dir)
+    report_from_table(out_dir, markdown_path, quick, cpu_min=cpu / 60, wall_min=(time.perf_counter() - start) / 60)
+
+
+def report_from_table(out_dir: str, markdown_path: str, quick: bool = False, **timing) -> None:
+    """The report ``markdown_path`` from the table in ``out_dir`` (``timing``: cpu_min and
+    wall_min of the runs, for its first line)."""
+    with open(os.path.join(out_dir, f"{RUNS_FILE}.json")) as f:
+        records = json.load(f)
+    for r in records:  # json_safe wrote infinities as strings
+        r.update({k: float(v) for k, v in r.items() if v in ("inf", "-inf", "nan")})
+    numbers = {plant: analyse(records, plant, quick) for plant in PLANTS}
     rel = os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path)) or ".")
-    write_report(markdown_path, numbers, figures, rel, quick, cpu_min=cpu / 60,
-                 wall_min=(time.perf_counter() - start) / 60, runs=len(records))
+    write_report(markdown_path, numbers, FIGURES, rel, quick, runs=len(records), **timing)
 
 
 def write_table(records: list[dict], out_dir: str) -> None:
@@ -199,6 +210,11 @@ def analyse(records: list[dict], plant: str, quick: bool = False) -> dict:
     """Every number and fact the report states about ``plant``."""
     moved, same = float(PLAN["moved"]), float(PLAN["same_mae"])
     grid = kappa_tau_grid(plant, quick)
+    base = runs(plant, quick)[0].scenario
+    settled_by = base.duration - float(PLAN["settle_margin"])
+
+    def settles(r):
+        return _complete(r) and r["settling_time"] <= settled_by
     mine = [r for r in records if r["plant"] == plant]
     labels = list(dict.fromkeys(r["case"] for r in mine))
     cases = []
@@ -218,8 +234,8 @@ def analyse(records: list[dict], plant: str, quick: bool = False) -> dict:
             sigma_improves=_complete(sigma) and sigma["mae"] < fixed["mae"],
             diverged=[(mode, k) for k, t, b in zip(grid, tau_rows, both_rows) for mode, r in (("tau", t), ("both", b))
                       if r["status"] != "complete"],
-            settles=[k for k, r in zip(grid, tau_rows) if _complete(r) and math.isfinite(r["settling_time"])],
-            fixed_settles=math.isfinite(fixed["settling_time"]),
+            settles=[k for k, r in zip(grid, tau_rows) if settles(r)],
+            fixed_settles=settles(fixed),
         ))
     moves_at = [c["moves_at"] for c in cases]
     out = dict(
@@ -230,7 +246,7 @@ def analyse(records: list[dict], plant: str, quick: bool = False) -> dict:
         tau_improves=[c["label"] for c in cases if c["tau_improves"]],
         both_improves=[c["label"] for c in cases if c["both_improves"]],
         diverged=[(c["label"], MODE_LABELS[mode], k) for c in cases for mode, k in c["diverged"]],
-        base=runs(plant, quick)[0].scenario,
+        base=base, settled_by=settled_by,
     )
     if plant == "panda":
         out["chosen"] = _chosen_check(cases, grid, moved, same)
@@ -251,13 +267,11 @@ def _chosen_check(cases, grid, moved, same) -> dict:
 
 
 # ---------------------------------------------------------------------------- figures and report
-def write_figures(numbers: dict, msd_runs, out_dir: str, quick: bool) -> dict:
+def write_figures(numbers: dict, msd_runs, out_dir: str) -> None:
     from drake_aic.experiments.figures import plot_tau_fig5, plot_tau_grid
 
-    figures = {}
     for plant, n in numbers.items():
-        figures[plant] = f"tau_{plant}_grid.png"
-        plot_tau_grid(n["grid"], [_panel(c) for c in n["cases"]], os.path.join(out_dir, figures[plant]),
+        plot_tau_grid(n["grid"], [_panel(c) for c in n["cases"]], os.path.join(out_dir, FIGURES[plant]),
                       title=f"{plant}: MAE and τ⁻¹ against κ_τ (κ_σ = {n['kappa_sigma']:g} where Σ_o⁻¹ is learned)")
     fig5 = [case_label(c) for c in PLAN["msd"]["fig5"]]
     panels = []
@@ -265,9 +279,7 @@ def write_figures(numbers: dict, msd_runs, out_dir: str, quick: bool) -> dict:
         fixed = next(run for rec, run in msd_runs if rec["case"] == label and rec["mode"] == "fixed")
         learned = [(rec["kappa_tau"], run) for rec, run in msd_runs if rec["case"] == label and rec["mode"] == "tau"]
         panels.append((label, fixed, learned))
-    figures["fig5"] = "tau_msd_fig5.png"
-    plot_tau_fig5(panels, os.path.join(out_dir, figures["fig5"]))
-    return figures
+    plot_tau_fig5(panels, os.path.join(out_dir, FIGURES["fig5"]))
 
 
 def _panel(c) -> dict:

@@ -10,6 +10,9 @@
 moved: 0.05
 # "The same MAE": a relative difference below this (0.01: 1 %).
 same_mae: 0.01
+# A run "settles" once it stays within the 2 % band (drake_aic/metrics.py) from at least
+# this long (s) before its end: a settling time in the run's last moments is not one.
+settle_margin: 1.0
 
 msd:
   # drake_aic/scenarios/msd.yaml. The Fig. 4–5 cases (Σ_μ'⁻¹ = 0.5, Σ_μ⁻¹ raised until
