@@ -107,3 +107,9 @@ def test_the_committed_report_renders_from_the_committed_table(tmp_path):
     committed = (repo / "docs" / "tau.md").read_text().splitlines()
     assert len(ours) == len(committed)
     assert [i for i, (a, b) in enumerate(zip(ours, committed)) if a != b] == [2]
+
+
+def test_a_fig5_case_outside_the_cases_is_refused(monkeypatch):
+    monkeypatch.setitem(tau.PLAN, "msd", {**tau.PLAN["msd"], "fig5": [{"tau_inv": 7.0}]})
+    with pytest.raises(ValueError, match="plans/tau.yaml: msd.fig5"):
+        tau.runs("msd")

@@ -55,7 +55,11 @@ def case_label(changes: dict) -> str:
 def _cases(plant: str) -> list[dict]:
     """The typed changes of each case of ``plant``."""
     if plant == "msd":
-        return [dict(c) for c in PLAN["msd"]["cases"]]
+        cases = [dict(c) for c in PLAN["msd"]["cases"]]
+        missing = [c for c in PLAN["msd"]["fig5"] if dict(c) not in cases]
+        if missing:
+            raise ValueError(f"plans/tau.yaml: msd.fig5 {missing} must be among msd.cases {cases}")
+        return cases
     from drake_aic.experiments import panda
 
     return [changes for _, _, changes in panda._cases()]
