@@ -37,6 +37,7 @@ longer mentions the target and the estimator is a filter in generalised
 coordinates.
 """
 
+import math
 from typing import NamedTuple
 
 import numpy as np
@@ -95,6 +96,13 @@ def prediction_errors(o, o_prime, belief: Belief, mu_d, tau_inv) -> PredictionEr
     )
 
 
+def log(x):
+    """ln x: the C library's for a float (numpy's vectorised log can differ from it in the
+    last bit, and the compiled copy of this module uses the C library's), the scalar's
+    own for AutoDiffXd and Expression."""
+    return math.log(x) if isinstance(x, float) else np.log(x)
+
+
 def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool = True):
     """F = ½ Σ_i (P_i ε_i² − ln P_i), eq. (5), up to its constant.
 
@@ -103,9 +111,10 @@ def free_energy(errors: PredictionErrors, precisions: Precisions, log_det: bool 
     """
     total = 0.0
     for e, p in zip(errors, precisions):
-        total = total + (p * e) @ e
-        if log_det:
-            total = total - np.log(p).sum()
+        for i in range(len(e)):  # one scalar order for numpy, numba and the symbolic scalars
+            total = total + p[i] * e[i] * e[i]
+            if log_det:
+                total = total - log(p[i])
     return 0.5 * total
 
 
@@ -163,6 +172,24 @@ def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kap
 def tau_inv_rate(errors: PredictionErrors, precisions: Precisions, belief: Belief, mu_d, kappa_tau):
     """dτ⁻¹/dt = −κ_τ ∂F/∂τ⁻¹ (eq. (12))."""
     return -kappa_tau * gradient_tau_inv(errors, precisions, belief, mu_d)
+
+
+# The rate convention of the authors' mass-spring-damper script
+# (MoBaioumy/active_inference_panda_paper, examples/mass_spring_damper/main.py) and of the
+# printed eq. (12): ∂F/∂τ⁻¹ written with a factor 2, the precision gradient without the ½,
+# so both of its flows are −2 κ times the gradient of F. The same behaviour here needs
+# κ (ours) = AUTHORS_RATE_FACTOR · κ (authors'), for κ_τ and κ_σ (docs/equations.md §5).
+AUTHORS_RATE_FACTOR = 2.0
+
+
+def rate_from_authors(kappa_authors):
+    """κ_τ or κ_σ in this project's convention from a rate in the authors' (docs/equations.md §5)."""
+    return AUTHORS_RATE_FACTOR * kappa_authors
+
+
+def rate_to_authors(kappa):
+    """κ_τ or κ_σ of this project in the authors' convention (the inverse of :func:`rate_from_authors`)."""
+    return kappa / AUTHORS_RATE_FACTOR
 
 
 def pid_limit_belief(mu_d) -> Belief:
