@@ -45,8 +45,8 @@ RESULTS = "results"  # results.parquet, results.csv
 FACTS_JSON = "fidelity.json"  # the facts the report states
 RUN_JSON = "run.json"  # what the run chose and how long it took (the report's other inputs)
 FIGURE = "fidelity_ratios.png"
-#: A robot's updates count as destabilising when their largest MAE over the cases exceeds
-#: this multiple of the largest without updates (the report gives both numbers).
+#: A case counts as made worse by the updates when its MAE with updates exceeds this
+#: multiple of its MAE without (the report gives every ratio).
 UNSTABLE = 2.0
 
 
@@ -216,19 +216,20 @@ def trends(table, robot, reading, updates="chosen", metric="mae_q") -> dict:
         return _mae(table, robot, reading, c, u, metric)
 
     no = [m(c, "none") for c in t1]
-    ratio = {c: m(c, updates) / m(c, "none") for c in (t1[-1], t2_worst, *payloads)}
+    ratio = {c: m(c, updates) / m(c, "none") for c in cases()}
     paper_no = [c.paper[0] for c in t1]
     return {
         "robot": robot, "reading": reading, "tuned": no[0], "paper_tuned": paper_no[0],
         "rise": no[-1] / no[0], "paper_rise": paper_no[-1] / paper_no[0],
+        "rise_mid": no[1] / no[0], "paper_rise_mid": paper_no[1] / paper_no[0],
         "rising": bool(all(b > a for a, b in zip(no, no[1:]))),
         "ratio_sigma": ratio[t1[-1]], "paper_ratio_sigma": t1[-1].paper[1] / t1[-1].paper[0],
         "ratio_tau": ratio[t2_worst], "paper_ratio_tau": t2_worst.paper[1] / t2_worst.paper[0],
         "ratio_payload": float(np.mean([ratio[c] for c in payloads])),
         "paper_ratio_payload": float(np.mean([c.paper[1] / c.paper[0] for c in payloads])),
         "with_updates_max": max(m(c, updates) for c in cases()),
-        "no_updates_max": max(m(c, "none") for c in cases()),
-        "destabilized": bool(max(m(c, updates) for c in cases()) > UNSTABLE * max(m(c, "none") for c in cases())),
+        "worse": [c.label for c in cases() if ratio[c] > UNSTABLE],
+        "payload_helps": bool(all(ratio[c] < 1 for c in payloads)),
         "milder": bool(ratio[t1[-1]] < 1 and ratio[t2_worst] < 1),
         "labels": {"sigma": t1[-1].label, "tau": t2_worst.label},
     }
@@ -269,10 +270,15 @@ def facts(table, meta) -> dict:
     summary_rechosen = {reading: trends(table, rechoose, reading, updates="rechosen") for reading in readings}
     appear = {reading: [t["robot"] for t in rows if t["rising"]] for reading, rows in summary.items()}
     milder = {reading: [t["robot"] for t in rows if t["milder"]] for reading, rows in summary.items()}
-    destabilized = {reading: [t["robot"] for t in rows if t["destabilized"]] for reading, rows in summary.items()}
+    worse = {reading: [t for t in rows if t["worse"]] for reading, rows in summary.items()}
+    rise = {reading: [t["robot"] for t in rows if t["rise"] > UNSTABLE] for reading, rows in summary.items()}
+    payload = {reading: [t["robot"] for t in rows if t["payload_helps"]] for reading, rows in summary.items()}
+    by_robot = {reading: {t["robot"]: t for t in rows} for reading, rows in summary.items()}
+    tuned = next(c for c in cases() if c.table == "I")
+    sigma_end = {r: _mae(table, r, "pick_and_place", tuned, "chosen", "sigma_o_inv_end") for r in robots}
     return {
-        "robots": robots, "readings": readings, "summary": summary, "summary_rechosen": summary_rechosen,
-        "appear": appear, "milder": milder, "destabilized": destabilized, "unstable_factor": UNSTABLE,
+        "robots": robots, "readings": readings, "summary": summary, "by_robot": by_robot, "sigma_end": sigma_end, "summary_rechosen": summary_rechosen,
+        "n_cases": len(cases()), "appear": appear, "milder": milder, "worse": worse, "rise": rise, "payload": payload, "factor": UNSTABLE,
         "cases": {reading: {r: case_table(table, r, reading) for r in ("ideal", rechoose) if r in robots}
                   for reading in readings},
         "cases_rechosen": {reading: case_table(table, rechoose, reading, updates="rechosen") for reading in readings},
@@ -325,6 +331,7 @@ def write_report(out_dir: str, markdown_path: str) -> None:
 
     import pandas as pd
 
+    from drake_aic.config import load_scenario
     from drake_aic.experiments.report import render
     from drake_aic.outputs import write_atomic, write_json
 
@@ -340,7 +347,8 @@ def write_report(out_dir: str, markdown_path: str) -> None:
     text = render("fidelity.md", f=f, plan=PLAN, chosen=CHOSEN, quick=run["quick"], runs=len(table),
                   figure=f"{rel}/{FIGURE}", table_path=f"{rel}/{RESULTS}.csv", wall=run["wall"],
                   cpu=float(table.wall_time.sum()), drake=importlib.metadata.version("drake"),
-                  robot_changes=PLAN["robots"], readings=PLAN["readings"], shown=[j + 1 for j in PLAN["shown_joints"]])
+                  robot_changes=PLAN["robots"], readings=PLAN["readings"], shown=[j + 1 for j in PLAN["shown_joints"]],
+                  sigma_o0=float(np.mean(load_scenario("panda").per_joint("sigma_o_inv"))))
 
     def write(path):
         with open(path, "w") as out:
