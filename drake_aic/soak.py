@@ -115,10 +115,7 @@ def soak(out_dir: str, *, minutes: float = 10.0, seed: int = 0, noise_std: float
 
 
 def _plot(data, scenario, slice_times, rss, path):
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from drake_aic.experiments.figures import plt, save
 
     os.makedirs(os.path.dirname(os.path.abspath(path)), exist_ok=True)
     t = data["t"]
@@ -139,6 +136,4 @@ def _plot(data, scenario, slice_times, rss, path):
     for ax in axes:
         ax.grid(alpha=0.3)
     fig.suptitle(f"Soak: {t[-1] / 60:.0f} min of the Panda, noise {scenario.noise_std[0]:g}, {len(scenario.faults)} random faults")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)

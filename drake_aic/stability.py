@@ -604,10 +604,7 @@ def colorbar(fig, mesh, ax):
 
 def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
     """A heatmap of ρ over the first two grid axes for each combination of the others."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from drake_aic.experiments.figures import plt, save
 
     keys = list(grid)
     if len(keys) < 2:
@@ -622,10 +619,8 @@ def write_maps(rows, grid: dict, out_dir: str, title: str = "") -> list[str]:
         colorbar(fig, mesh, ax)
         suffix = "".join(f"_{k}={v:g}" for k, v in fixed.items())
         ax.set_title((title + " " + ", ".join(f"{k} = {v:g}" for k, v in fixed.items())).strip() or None, fontsize=9)
-        fig.tight_layout()
         path = os.path.join(out_dir, f"stability_{x_key}_{y_key}{suffix}.png")
-        fig.savefig(path, dpi=120)
-        plt.close(fig)
+        save(fig, path)
         written.append(path)
     return written
 

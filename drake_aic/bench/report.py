@@ -37,10 +37,7 @@ def _errorbar(ax, x, figures, **kwargs) -> None:
 
 
 def plot_growth(r: dict, path: str) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
+    from drake_aic.experiments.figures import plt, save
 
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     g, j, c = r["growth"]["duration"], r["growth"]["joints"], r["growth"]["closed_loop"]
@@ -57,9 +54,7 @@ def plot_growth(r: dict, path: str) -> None:
         ax.set_ylim(bottom=0)
         ax.grid(alpha=0.3)
         ax.legend(fontsize=8)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path)
 
 
 def report_markdown(r: dict, figure: str) -> str:

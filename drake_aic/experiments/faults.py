@@ -13,10 +13,7 @@ import os
 import string
 from importlib import resources
 
-import matplotlib
-
-matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
+from drake_aic.experiments.figures import plt, save  # noqa: E402
 import numpy as np  # noqa: E402
 
 from drake_aic.config import FAULT_KINDS, SensorFault, load_scenario  # noqa: E402
@@ -180,9 +177,7 @@ def plot_plant(plant, runs, path):
         ax.set_ylim(low - pad, high + pad)
     axes[0].legend(fontsize=7, ncol=3, loc="upper right")
     axes[-1].set_xlabel("time (s)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
 
 
 def plot_residuals(plant, runs, path):
@@ -203,9 +198,7 @@ def plot_residuals(plant, runs, path):
     ax.set_ylabel(f"position residual r (joint {p['joint']})")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=7, ncol=4)
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save(fig, path)
 
 
 def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:

@@ -17,6 +17,7 @@ import numpy as np
 
 from drake_aic import stability as st
 from drake_aic.config import json_safe, load_scenario
+from drake_aic.experiments.figures import plt, save
 from drake_aic.targets import target_schedule
 
 SIZE = 20  # points per map axis
@@ -37,18 +38,8 @@ def _jobs(base, grid):
     return st.grid_points(base, {k: list(map(float, v)) for k, v in grid.items()})
 
 
-def _plt():
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
 def _map_figure(panels, path, suptitle):
     """panels: (rows, x_key, y_key, title, draw(ax)) → one PNG with a map per panel."""
-    plt = _plt()
     fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.8), squeeze=False)
     for ax, (rows, x_key, y_key, title, draw) in zip(axes[0], panels):
         xs, ys, rho = st.radius_grid(rows, x_key, y_key)
@@ -59,9 +50,7 @@ def _map_figure(panels, path, suptitle):
         if ax.get_legend_handles_labels()[0]:
             ax.legend(fontsize=7, loc="best", framealpha=0.8)
     fig.suptitle(suptitle + "  (black line: |λ| = 1; learner frozen at the point's values)", fontsize=9)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path)
 
 
 def _points(ax, xy, marker, label, color="k"):
@@ -210,7 +199,6 @@ def write_report(numbers: dict, markdown_path: str) -> None:
 
 
 def _plot_along(along, table_points, path):
-    plt = _plt()
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for key, value in LEARNING_CASES:
         rows = [r for r in along if r["case"] == key]
@@ -223,9 +211,7 @@ def _plot_along(along, table_points, path):
     ax.set_ylabel("ρ, learner frozen at its values at t")
     ax.set_title("Panda pick-and-place with updates: the loop's spectral radius along the run (worst goal)", fontsize=9)
     ax.legend(fontsize=7, loc="center right")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    save(fig, path)
 
 
 def _rate(r):
