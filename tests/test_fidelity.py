@@ -81,7 +81,7 @@ def test_reproduce_fidelity_quick_reports_its_own_runs(quick):
     report = (quick / "fidelity.md").read_text()
     assert "QUICK MODE" in report and f"**κ_σ = {best:g} 1/s**" in report
     ideal = facts["summary"]["pick_and_place"][0]
-    assert f"| ideal | {ideal['tuned']:.4f} | {ideal['rise']:.2f} |" in report
+    assert f"| ideal | {ideal['tuned']:.4f} | {ideal['rise_mid']:.2f} | {ideal['rise']:.2f} |" in report
     assert (quick / "fidelity" / fidelity.FIGURE).stat().st_size > 0
 
 
