@@ -96,14 +96,19 @@ def _measure(run) -> dict:
 
 
 # ============================================================================ the runs
-def _spec(base, *, robot, reading, changes, updates="none", kappa_sigma=math.nan, controller="aic", case=None):
+def _spec(base, case: Case, *, robot, reading, updates="none", kappa_sigma=math.nan, controller="aic", changes=None):
+    """One run: ``case`` on ``robot`` in ``reading`` (plus ``changes``), and the labels of its table row."""
     from drake_aic.sweep import apply
 
-    readings, robots = PLAN["readings"], PLAN["robots"]
-    scenario = apply(base, {**readings[reading], **robots[robot], **changes})
-    return {"robot": robot, "reading": reading, "table": case.table if case else "III", "case": case.label if case else
-            f"m = {changes.get('payload_mass', 0.0):g} kg", "value": case.value if case else changes.get("payload_mass", 0.0),
+    scenario = apply(base, {**PLAN["readings"][reading], **PLAN["robots"][robot], **case.changes, **(changes or {})})
+    return {"robot": robot, "reading": reading, "table": case.table, "case": case.label, "value": case.value,
             "updates": updates, "kappa_sigma": kappa_sigma, "controller": controller, "scenario": scenario}
+
+
+def _learning(base, case, robot, reading, kappa_sigma, label):
+    """``case`` with the paper's updates at κ_σ = ``kappa_sigma`` and the chosen κ_τ."""
+    return _spec(base, case, robot=robot, reading=reading, updates=label, kappa_sigma=kappa_sigma,
+                 changes=panda_experiments.updates(kappa_sigma, CHOSEN[1]))
 
 
 def _shorten(spec, duration):
@@ -114,28 +119,26 @@ def _shorten(spec, duration):
 
 def ablation_specs(base, robots, readings) -> list[dict]:
     """Every case × robot × reading, without updates and with the chosen ones."""
-    specs = []
-    for robot in robots:
-        for reading in readings:
-            for case in cases():
-                specs.append(_spec(base, robot=robot, reading=reading, changes=case.changes, case=case))
-                specs.append(_spec(base, robot=robot, reading=reading, case=case, updates="chosen", kappa_sigma=CHOSEN[0],
-                                   changes={**case.changes, **panda_experiments.updates(*CHOSEN)}))
-    return specs
+    return [spec for robot in robots for reading in readings for case in cases()
+            for spec in (_spec(base, case, robot=robot, reading=reading),
+                         _learning(base, case, robot, reading, CHOSEN[0], "chosen"))]
 
 
 def rechoose_specs(base, robot, grid, *, reading="pick_and_place") -> list[dict]:
     """The panda plan's learning-rate rule on ``robot``: κ_σ over ``grid`` at the chosen κ_τ, Table I/II cases."""
-    return [_spec(base, robot=robot, reading=reading, case=c, updates="grid", kappa_sigma=ks,
-                  changes={**c.changes, **panda_experiments.updates(ks, CHOSEN[1])})
-            for ks in grid for c in cases() if c.table in ("I", "II")]
+    return [_learning(base, c, robot, reading, ks, "grid") for ks in grid for c in cases() if c.table in ("I", "II")]
+
+
+def rechosen_specs(base, robot, kappa_sigma, readings) -> list[dict]:
+    """Every case on ``robot`` in every reading with updates at the re-chosen κ_σ."""
+    return [_learning(base, c, robot, reading, kappa_sigma, "rechosen") for reading in readings for c in cases()]
 
 
 def controller_specs(names, robots) -> list[dict]:
-    """Table III's controllers at the panda plan's tuned scales, on each robot, every payload."""
+    """Table III's controllers at the panda plan's tuned scales, on each robot, every payload (0 kg too)."""
     payloads = (0.0,) + tuple(PANDA["table_III"]["cases"])
-    return [_spec(panda_experiments.tuned_scenario(name), robot=robot, reading="pick_and_place", controller=name,
-                  changes={"payload_mass": float(m)}) for robot in robots for name in names for m in payloads]
+    return [_spec(panda_experiments.tuned_scenario(name), Case("III", "payload_mass", float(m), ()), robot=robot,
+                  reading="pick_and_place", controller=name) for robot in robots for name in names for m in payloads]
 
 
 def _rows(runner, specs, desc) -> list[dict]:
@@ -178,17 +181,11 @@ def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: 
             t = table[(table.robot == PLAN["rechoose_on"]) & (table.updates == "chosen")]
             rechosen = t.assign(updates="rechosen")
         else:
-            rechosen = pd.DataFrame(_rows(runner, shorten(_rechosen_specs(base, best, readings)), "re-chosen κ_σ"))
+            rechosen = pd.DataFrame(_rows(runner, shorten(rechosen_specs(base, PLAN["rechoose_on"], best, readings)),
+                                                "re-chosen κ_σ"))
         workers_used = len(runner.client.scheduler_info().get("workers", {}))
     table = pd.concat([table, rechosen], ignore_index=True)
     return table, {"rechosen_kappa_sigma": best, "rechoose_means": means, "workers": workers_used}
-
-
-def _rechosen_specs(base, kappa_sigma, readings):
-    robot = PLAN["rechoose_on"]
-    return [_spec(base, robot=robot, reading=reading, case=c, updates="rechosen", kappa_sigma=kappa_sigma,
-                  changes={**c.changes, **panda_experiments.updates(kappa_sigma, CHOSEN[1])})
-            for reading in readings for c in cases()]
 
 
 def rechoose_means(table) -> dict:
