@@ -3,6 +3,7 @@
 * :func:`write_atomic` writes a file under a temporary name in the same folder and moves it
   into place with ``os.replace`` (atomic on POSIX and Windows): an interrupted write leaves
   the previous file, or none, never a truncated one.
+* :func:`write_table` writes a results table as parquet and CSV, each atomically.
 * :func:`write_json` writes strict JSON (``allow_nan=False``): the non-finite numbers
   ``inf``, ``-inf`` and ``nan`` are written as the strings ``"inf"``, ``"-inf"`` and
   ``"nan"`` everywhere (:func:`drake_aic.config.json_safe`).
@@ -67,6 +68,16 @@ def save_npz(path: str, arrays: dict) -> str:
             np.savez_compressed(f, **arrays)
 
     return write_atomic(path, write)
+
+
+def write_table(table, out_dir: str, name: str) -> list[str]:
+    """``out_dir/name.parquet`` and ``out_dir/name.csv`` of a pandas DataFrame, each
+    written atomically; returns their paths (csv first)."""
+    os.makedirs(out_dir, exist_ok=True)
+    csv_path, parquet_path = (os.path.join(out_dir, f"{name}.{ext}") for ext in ("csv", "parquet"))
+    write_atomic(csv_path, lambda p: table.to_csv(p, index=False))
+    write_atomic(parquet_path, lambda p: table.to_parquet(p, index=False))
+    return [csv_path, parquet_path]
 
 
 def check_out_dir(path: str, option: str = "--out") -> str:

@@ -35,9 +35,8 @@ import time
 from dataclasses import dataclass, field
 from typing import Any, Callable, Mapping, Sequence
 
-import numpy as np
-
 from drake_aic.config import Scenario, json_safe, scenario_from_dict
+from drake_aic.outputs import save_npz, write_atomic, write_table
 
 STATUSES = ("complete", "diverged", "error")
 
@@ -291,20 +290,10 @@ def simulate_many(scenarios, max_workers: int | None = None, *, keep=None, runne
 
 
 # ---------------------------------------------------------------------------- sweeps on disk
-def _write_atomic(path: str, write) -> None:
-    tmp = f"{path}.tmp{os.getpid()}"
-    write(tmp)
-    os.replace(tmp, path)
-
-
 def _save_row(out_dir: str, point: Point, row: dict) -> None:
     runs = os.path.join(out_dir, "runs")
     if row["data"] is not None:
-        def write_npz(p):
-            with open(p, "wb") as f:
-                np.savez_compressed(f, **row["data"])
-
-        _write_atomic(os.path.join(runs, f"{row['id']}.npz"), write_npz)
+        save_npz(os.path.join(runs, f"{row['id']}.npz"), row["data"])
     record = {k: row[k] for k in ("id", "status", "message", "wall_time", "metrics")}
     record["varied"] = dict(point.varied)
     record["scenario"] = point.scenario.resolved()
@@ -314,7 +303,7 @@ def _save_row(out_dir: str, point: Point, row: dict) -> None:
         with open(p, "w") as f:
             json.dump(json_safe(record), f, indent=1)
 
-    _write_atomic(os.path.join(runs, f"{row['id']}.json"), write)
+    write_atomic(os.path.join(runs, f"{row['id']}.json"), write)
 
 
 def versions() -> dict:
@@ -386,6 +375,5 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
         point_of = dict(zip(ids, points))
         result = table([dict(records[i], varied=dict(point_of[i].varied)) for i in dict.fromkeys(ids) if i in records],
                        varied)
-        _write_atomic(os.path.join(out_dir, "results.parquet"), lambda p: result.to_parquet(p, index=False))
-        _write_atomic(os.path.join(out_dir, "results.csv"), lambda p: result.to_csv(p, index=False))
+        write_table(result, out_dir, "results")
     return result

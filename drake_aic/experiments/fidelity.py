@@ -309,13 +309,12 @@ def plot_ratios(f: dict, path: str) -> None:
 def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, scheduler: str | None = None,
               quick: bool = False) -> None:
     """Runs the study, writes the table and the run's facts into ``out_dir``, then the report."""
-    from drake_aic.outputs import write_atomic, write_json
+    from drake_aic.outputs import write_json, write_table
 
     start = time.perf_counter()
     table, meta = run_all(workers=workers, scheduler=scheduler, quick=quick)
     os.makedirs(out_dir, exist_ok=True)
-    write_atomic(os.path.join(out_dir, f"{RESULTS}.parquet"), lambda p: table.to_parquet(p, index=False))
-    write_atomic(os.path.join(out_dir, f"{RESULTS}.csv"), lambda p: table.to_csv(p, index=False))
+    write_table(table, out_dir, RESULTS)
     write_json(os.path.join(out_dir, RUN_JSON), {**meta, "quick": quick, "wall": time.perf_counter() - start})
     write_report(out_dir, markdown_path)
 
