@@ -249,15 +249,15 @@ def cmd_bench(args):
 def cmd_stability(args):
     """The closed loop linearized at the goal over a grid: table, eigenvalues, heatmaps."""
     from drake_aic import stability as st
-
     from drake_aic.outputs import check_out_dir
+    from drake_aic.stability_maps import write_maps
 
     base = _scenario(args)
     grid = _as_user_error(st.parse_grid, args.grid)
     _as_user_error(check_out_dir, args.out)
     rows, eigen = _as_user_error(st.stability_map, base, grid, workers=args.workers, eigenvalues=True)
     written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
-    written += st.write_maps(rows, grid, args.out, title=args.plant)
+    written += write_maps(rows, grid, args.out, title=args.plant)
     print(f"{st.LEARNER_NOTE}; {st.LIMITS_NOTE}")
     for r in rows[:20]:
         varied = ", ".join(f"{k} = {r[k]:g}" for k in grid)

@@ -176,7 +176,9 @@ def test_no_equilibrium_inside_the_action_limit_is_refused():
 
 
 def test_bench_stability_reports_its_figures():
-    r = st.bench_stability(workers=1, size=2)
+    from drake_aic.bench.stability import bench_stability
+
+    r = bench_stability(workers=1, size=2)
     assert r["panda_states"] == 91 and r["panda_moving_states"] == 49
     assert r["map_points"] == 4 and r["map_wall_s"] > 0 and r["panda_linearization_s"] > 0
     assert r["map_s_per_point"] == pytest.approx(r["map_wall_s"] / 4)

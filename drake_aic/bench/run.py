@@ -22,7 +22,7 @@ DEFAULT_OUT = os.path.join("out", "bench")
 
 def measure_stability(settings: Settings) -> dict:
     """One linearization of the Panda loop and a 20 × 20 map of it on 2 cores (4 × 4 quick)."""
-    from drake_aic.stability import bench_stability
+    from drake_aic.bench.stability import bench_stability
 
     return bench_stability(workers=2, size=4 if settings is QUICK else 20)
 

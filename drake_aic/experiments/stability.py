@@ -16,6 +16,7 @@ from importlib import resources
 import numpy as np
 
 from drake_aic import stability as st
+from drake_aic import stability_maps as sm
 from drake_aic.config import json_safe, load_scenario
 from drake_aic.experiments.figures import plt, save
 from drake_aic.targets import target_schedule
@@ -42,9 +43,9 @@ def _map_figure(panels, path, suptitle):
     """panels: (rows, x_key, y_key, title, draw(ax)) → one PNG with a map per panel."""
     fig, axes = plt.subplots(1, len(panels), figsize=(6.2 * len(panels), 4.8), squeeze=False)
     for ax, (rows, x_key, y_key, title, draw) in zip(axes[0], panels):
-        xs, ys, rho = st.radius_grid(rows, x_key, y_key)
-        mesh = st.plot_map(ax, xs, ys, rho, x_key, y_key)
-        st.colorbar(fig, mesh, ax)
+        xs, ys, rho = sm.radius_grid(rows, x_key, y_key)
+        mesh = sm.plot_map(ax, xs, ys, rho, x_key, y_key)
+        sm.colorbar(fig, mesh, ax)
         draw(ax)
         ax.set_title(title, fontsize=9)
         if ax.get_legend_handles_labels()[0]:
@@ -172,7 +173,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
             _points(ax, [(po[0], pop[0])], "o", "start (t = 0)")
             _points(ax, [(po[-1], pop[-1])], "s", f"end (t = {t[-1]:.0f} s)")
 
-        title = f"Panda, {st.LABELS[key]} = {value:g}: Σ_o⁻¹ against Σ_o'⁻¹, τ⁻¹ at its start"
+        title = f"Panda, {sm.LABELS[key]} = {value:g}: Σ_o⁻¹ against Σ_o'⁻¹, τ⁻¹ at its start"
         panels.append((rows[f"panda_learning_{key}"], "sigma_o_inv", "sigma_o_prime_inv", title, draw))
     _map_figure(panels, os.path.join(out_dir, figures["learning"]), "where the learned precisions take the two runs that diverge without updates")
     figures["along"] = "panda_radius_along_runs.png"
@@ -202,7 +203,7 @@ def _plot_along(along, table_points, path):
     fig, ax = plt.subplots(figsize=(7, 3.6))
     for key, value in LEARNING_CASES:
         rows = [r for r in along if r["case"] == key]
-        label = f"{st.LABELS[key]} = {value:g}"
+        label = f"{sm.LABELS[key]} = {value:g}"
         line = ax.plot([r["t"] for r in rows], [r["spectral_radius"] for r in rows], "o-", ms=3, label=f"{label}, with updates")
         without = next(v for k, v in table_points.items() if k.replace(" I", "") == label)[1].spectral_radius
         ax.axhline(without, ls=":", color=line[0].get_color(), label=f"{label}, without updates")
@@ -230,10 +231,10 @@ def _numbers(msd, msd_pid, panda, rows, along, table_points, learning_runs) -> d
     out.update(msd_rho=r["spectral_radius"], msd_rate=_rate(r), msd_freq=r["slowest_frequency_hz"])
     out.update(msd_states=r["num_states"], msd_moving=r["num_moving_states"], rate_limit=PANDA_TORQUE_RATE_LIMIT)
     names = ("tau_inv", "sigma_mu_inv", "kappa_mu", "kappa_a", "sigma_o_inv", "sigma_o_prime_inv")
-    out["msd_point"] = ", ".join(f"{st.LABELS[k].split(' (')[0]} = {getattr(msd, k)[0]:g}" for k in names)
+    out["msd_point"] = ", ".join(f"{sm.LABELS[k].split(' (')[0]} = {getattr(msd, k)[0]:g}" for k in names)
     out["msd_sigma_o"], out["msd_action_limit"] = msd.sigma_o_inv[0], msd.action_limit[0]
     out["pid_run_sigma_o"] = msd_experiments.PID_LIMIT_SETTINGS["sigma_o_inv"]
-    out["panda_point"] = ", ".join(f"{st.LABELS[k]} = {getattr(panda, k)[0]:g}" for k in ("sigma_mu_inv", "tau_inv"))
+    out["panda_point"] = ", ".join(f"{sm.LABELS[k]} = {getattr(panda, k)[0]:g}" for k in ("sigma_mu_inv", "tau_inv"))
     out["msd_boundary_sigma_mu"] = st.boundary(msd, "sigma_mu_inv", 0.1, 5.0)
     out["msd_boundary_tau"] = st.boundary(msd, "tau_inv", 1.0, 10.0)
     for s_mu in (0.5, 1.0):
