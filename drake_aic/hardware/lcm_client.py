@@ -213,11 +213,10 @@ def _add_controller(builder, scenario, estimated_state, mu_d):
 
     s = scenario
     if s.controller == "aic":
-        estimator, controller, learner, _ = d.add_active_inference(builder, s, estimated_state, mu_d)
-        signals = {"belief": estimator.GetOutputPort("belief"), "clipped_steps": controller.GetOutputPort("clipped_steps"),
-                   "sensory_precision": learner.GetOutputPort("sensory_precision"),
-                   "tau_inverse": learner.GetOutputPort("tau_inverse")}
-        return controller.GetOutputPort("actuation"), signals
+        controller, _ = d.add_aic_controller(builder, s, estimated_state, mu_d)
+        signals = {name: controller.GetOutputPort(name)
+                   for name in ("belief", "clipped_steps", "sensory_precision", "tau_inverse")}
+        return controller.get_output_port_actuation(), signals
     if s.controller == "none":
         return d._add_zero_action(builder, s), {}
     if s.controller == "inverse_dynamics":  # its own model of the Panda (the plant is the robot)

@@ -111,11 +111,6 @@ class AicDiagram:
             self.plant_ports.initialize(context)
         if s.controller in ("pid", "pd"):
             _initialize_pid_integral(self, context)
-        if s.controller == "aic":  # μ(0), μ'(0): the scenario's, else the initial state
-            aic = self.system("aic")
-            mu = s.per_joint("initial_mu") if s.initial_mu else s.per_joint("initial_position")
-            mu_prime = s.per_joint("initial_mu_prime") if s.initial_mu_prime else s.per_joint("initial_velocity")
-            aic.SetInitialBelief(aic.GetMyMutableContextFromRoot(context), mu, mu_prime, s.per_joint("initial_mu_pp"))
         return context
 
     def log(self, name: str, context) -> tuple[np.ndarray, np.ndarray]:
@@ -230,6 +225,10 @@ def add_aic_controller(builder, scenario: Scenario, observation, target, sample_
     input. Returns the controller and the monitor (None without one)."""
     s = scenario
     aic, learning = aic_params(s)
+    # aic.initial_mu, initial_mu_prime empty: the initial state (so a default context of any
+    # diagram holding this controller starts from the scenario's belief).
+    aic = dataclasses.replace(aic, initial_mu=aic.initial_mu or s.per_joint("initial_position").tolist(),
+                              initial_mu_prime=aic.initial_mu_prime or s.per_joint("initial_velocity").tolist())
     exclude = sample_rejected is not None and s.fault_response == "exclude"
     desired = _add_desired_state(builder, s.num_joints, target)
     controller = builder.AddNamedSystem("aic", AicController(
