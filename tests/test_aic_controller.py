@@ -15,7 +15,7 @@ from drake_aic.config import load_scenario
 from drake_aic.network import offline_parser
 from drake_aic.plants.panda import PANDA_EFFORT_LIMITS, PANDA_JOINT_NAMES, ConfigureParser, panda_urdf_path
 from drake_aic.plants.torque_limiter import TorqueLimiter
-from drake_aic.runs.diagram import aic_params, build_diagram
+from drake_aic.runs.diagram import build_diagram
 from drake_aic.runs.simulate import simulate
 
 OUTPUTS = {"actuation": 1, "belief": 3, "prediction_errors": 4, "free_energy": None, "sensory_precision": 2,
@@ -25,8 +25,9 @@ OUTPUTS = {"actuation": 1, "belief": 3, "prediction_errors": 4, "free_energy": N
 def _panda_scenario(*sets):
     """The shipped Panda AIC, learning τ⁻¹ and the precisions at the shipped rates, on a 3 s
     step; noiseless, so that both diagrams read the same [q; v] (see the test below)."""
-    return load_scenario("panda", ["task=step", "duration=3", "noise_std=0", "learn=[tau, sensory_precision]",
-                                   "kappa_sigma=1", "kappa_tau=0.01", *sets])
+    return load_scenario("panda", ["task.kind=step", "run.duration=3", "sensor.noise_std=0",
+                                   "learning.learn=[tau, sensory_precision]", "learning.kappa_sigma=1",
+                                   "learning.kappa_tau=0.01", *sets])
 
 
 def _user_panda(builder, time_step):
@@ -50,8 +51,8 @@ def test_users_own_panda_equals_the_scenario_path_bit_for_bit():
     same [q; v] only without sensor noise."""
     scenario = _panda_scenario()
     expected = simulate(scenario).data
-    aic, learning = aic_params(scenario)  # only the numbers: the same AicParams a user writes
-    q0, h = scenario.per_joint("initial_position"), scenario.time_step
+    aic, learning = scenario.aic, scenario.learning  # the scenario's groups: an AicParams, a LearningParams
+    q0, h = scenario.per_joint("robot.initial_position"), scenario.run.time_step
 
     builder = DiagramBuilder()
     plant = _user_panda(builder, h)
@@ -61,7 +62,7 @@ def test_users_own_panda_equals_the_scenario_path_bit_for_bit():
     plant.SetPositions(plant_context, q0)
     limiter = builder.AddSystem(TorqueLimiter(PANDA_EFFORT_LIMITS, time_step=h,
                                               initial_torque=-plant.CalcGravityGeneralizedForces(plant_context)))
-    desired = builder.AddSystem(ConstantVectorSource(np.concatenate([scenario.per_joint("target"), np.zeros(7)])))
+    desired = builder.AddSystem(ConstantVectorSource(np.concatenate([scenario.per_joint("task.target"), np.zeros(7)])))
     builder.Connect(plant.get_state_output_port(), controller.get_input_port_estimated_state())
     builder.Connect(desired.get_output_port(), controller.get_input_port_desired_state())
     builder.Connect(controller.get_output_port_actuation(), limiter.get_torque_request_input_port())
@@ -73,7 +74,7 @@ def test_users_own_panda_equals_the_scenario_path_bit_for_bit():
     context = diagram.CreateDefaultContext()
     plant.SetPositions(plant.GetMyMutableContextFromRoot(context), q0)
     controller.SetInitialBelief(controller.GetMyMutableContextFromRoot(context), q0)
-    Simulator(diagram, context).AdvanceTo(scenario.duration)
+    Simulator(diagram, context).AdvanceTo(scenario.run.duration)
 
     got = {name: log.FindLog(context).data() for name, log in logs.items()}
     assert got["state"].shape == (14, 3001)
@@ -83,7 +84,7 @@ def test_users_own_panda_equals_the_scenario_path_bit_for_bit():
         np.testing.assert_array_equal(got[name], expected[name], err_msg=name)
     np.testing.assert_array_equal(got["free_energy"].ravel(), expected["free_energy"].ravel())
     assert np.ptp(got["tau_inverse"]) > 0 and np.ptp(got["sensory_precision"]) > 0  # the learner did learn
-    assert np.max(np.abs(expected["q"][:, -1] - scenario.per_joint("target"))) < 0.05  # and the arm got there
+    assert np.max(np.abs(expected["q"][:, -1] - scenario.per_joint("task.target"))) < 0.05  # and the arm got there
 
 
 def test_ports_getters_and_inner_blocks():

@@ -23,7 +23,7 @@ from drake_aic.runs.diagram import build_diagram
 from drake_aic.runs.simulate import simulate
 from drake_aic.runs.targets import PANDA_GOALS, target_schedule
 
-ARMS = [name for name in shipped_scenarios() if load_scenario(name).plant == "arm"]
+ARMS = [name for name in shipped_scenarios() if load_scenario(name).robot.plant == "arm"]
 E = "package://example-robot-data/robots/"
 UR = ["shoulder_pan_joint", "shoulder_lift_joint", "elbow_joint", "wrist_1_joint", "wrist_2_joint", "wrist_3_joint"]
 
@@ -37,12 +37,12 @@ def test_ships_at_least_four_arms_besides_the_panda_with_2_6_and_7_joints():
 # ------------------------------------------------------------------ the Panda, two ways
 
 
-@pytest.mark.parametrize("changes", [{"duration": 1.0}, {"duration": 0.5, "payload_mass": 2.0}],
+@pytest.mark.parametrize("changes", [{"run.duration": 1.0}, {"run.duration": 0.5, "robot.payload_mass": 2.0}],
                          ids=["pick_and_place", "payload 2 kg"])
 def test_panda_through_the_generic_path_equals_todays_panda_bit_for_bit(changes):
-    today = simulate(load_scenario("panda", **changes))
-    generic = simulate(load_scenario("panda_urdf", **changes))
-    assert generic.scenario.plant == "arm" and today.scenario.plant == "panda"
+    today = simulate(load_scenario("panda", changes=changes))
+    generic = simulate(load_scenario("panda_urdf", changes=changes))
+    assert generic.scenario.robot.plant == "arm" and today.scenario.robot.plant == "panda"
     assert set(today.data) == set(generic.data)
     for key, value in today.data.items():
         assert np.array_equal(value, generic.data[key]), key
@@ -52,7 +52,7 @@ def test_panda_through_the_generic_path_equals_todays_panda_bit_for_bit(changes)
 def test_panda_urdf_goals_are_the_baselines():
     s = load_scenario("panda_urdf")
     for name, goal in PANDA_GOALS.items():
-        np.testing.assert_array_equal(s.arm.goals[name], goal)
+        np.testing.assert_array_equal(s.robot.arm.goals[name], goal)
     np.testing.assert_array_equal(target_schedule(s)[1], target_schedule(load_scenario("panda"))[1])
 
 
@@ -61,7 +61,7 @@ def test_panda_urdf_goals_are_the_baselines():
 
 @pytest.mark.parametrize("arm", ARMS)
 def test_drake_aic_simulate_runs_each_shipped_arm(arm, tmp_path):
-    assert main(["simulate", arm, "--set", "duration=0.2", "--quiet", "--out", str(tmp_path)]) == 0
+    assert main(["simulate", arm, "--set", "run.duration=0.2", "--quiet", "--out", str(tmp_path)]) == 0
     summary = json.loads((tmp_path / "summary.json").read_text())
     assert summary["status"] == "complete"
     n = load_scenario(arm).num_joints
@@ -72,18 +72,18 @@ def test_drake_aic_simulate_runs_each_shipped_arm(arm, tmp_path):
 @pytest.mark.parametrize("arm", ARMS)
 def test_every_shipped_goal_is_within_the_limits_and_collision_free(arm):
     s = load_scenario(arm)  # loading checks them: this asserts what that check found
-    plant = make_arm_plant(s.arm)
+    plant = make_arm_plant(s.robot.arm)
     lower, upper = plant.GetPositionLowerLimits(), plant.GetPositionUpperLimits()
-    poses = {**{f"goal {k}": np.broadcast_to(v, (s.num_joints,)) for k, v in s.arm.goals.items()},
-             "initial_position": s.per_joint("initial_position"), "target": s.per_joint("target")}
+    poses = {**{f"goal {k}": np.broadcast_to(v, (s.num_joints,)) for k, v in s.robot.arm.goals.items()},
+             "initial_position": s.per_joint("robot.initial_position"), "target": s.per_joint("task.target")}
     for name, q in poses.items():
         assert np.all((lower <= q) & (q <= upper)), (arm, name)
-        assert colliding_pairs(s.arm, q) == [], (arm, name)
-    assert len(s.arm.goals) >= 2
+        assert colliding_pairs(s.robot.arm, q) == [], (arm, name)
+    assert len(s.robot.arm.goals) >= 2
 
 
 def test_the_collision_query_sees_collisions_of_a_folded_arm():
-    ur10 = load_scenario("ur10").arm
+    ur10 = load_scenario("ur10").robot.arm
     folded = [0.0, -1.57, 3.1, -1.57, -1.57, 0.0]  # the elbow folds the forearm onto the upper arm
     assert ("forearm_link", "shoulder_link") in colliding_pairs(ur10, folded)
 
@@ -91,16 +91,16 @@ def test_the_collision_query_sees_collisions_of_a_folded_arm():
 def test_joints_not_controlled_are_welded_and_the_base_of_a_floating_model_too():
     for arm, welded in (("z1", "jointGripper"), ("kinova", "j2s6s200_joint_finger_1")):
         s = load_scenario(arm)
-        plant = make_arm_plant(s.arm)
+        plant = make_arm_plant(s.robot.arm)
         assert plant.num_positions() == plant.num_velocities() == plant.num_actuators() == s.num_joints
         assert plant.GetJointByName(welded).num_velocities() == 0, arm
         assert not plant.GetFloatingBaseBodies()
         names = [plant.get_joint_actuator(a).joint().name() for a in plant.GetJointActuatorIndices()]
-        assert names == list(s.arm.joints)
+        assert names == list(s.robot.arm.joints)
 
 
 def test_effort_limits_come_from_the_model_unless_given():
-    ur10 = load_scenario("ur10").arm
+    ur10 = load_scenario("ur10").robot.arm
     limits = lambda plant: [plant.get_joint_actuator(a).effort_limit() for a in plant.GetJointActuatorIndices()]
     assert limits(make_arm_plant(ur10)) == [330.0, 330.0, 150.0, 54.0, 54.0, 54.0]  # the URDF's <limit effort>
     assert limits(make_arm_plant(dataclasses.replace(ur10, effort_limits=[20.0]))) == [20.0] * 6
@@ -111,11 +111,11 @@ def test_gravity_compensation_uses_the_same_model_and_holds_the_arm_still():
 
     s = load_scenario("xarm7")
     builder = DiagramBuilder()
-    ports = add_arm(builder, s.arm)
+    ports = add_arm(builder, s.robot.arm)
     diagram = builder.Build()
     context = diagram.CreateDefaultContext()
     plant_context = ports.plant.GetMyMutableContextFromRoot(context)
-    q0 = s.per_joint("initial_position")
+    q0 = s.per_joint("robot.initial_position")
     ports.plant.SetPositions(plant_context, q0)
     ports.actuation.FixValue(ports.actuation.get_system().GetMyMutableContextFromRoot(context), np.zeros(7))
     Simulator(diagram, context).AdvanceTo(1.0)
@@ -127,7 +127,7 @@ def test_the_drake_ready_copy_lives_in_the_cache_and_has_only_meshes_drake_takes
     from drake_aic.plants.descriptions import drake_ready
 
     s = load_scenario("ur10")
-    folder = drake_ready(model_path(s.arm), package_map(s.arm))
+    folder = drake_ready(model_path(s.robot.arm), package_map(s.robot.arm))
     assert str(folder).startswith(str(cache_root()))
     for variant in ("model", "model_visual", "model_ghost"):
         text = (folder / f"{variant}.urdf").read_text()
@@ -137,7 +137,7 @@ def test_the_drake_ready_copy_lives_in_the_cache_and_has_only_meshes_drake_takes
 def test_meshcat_draws_any_arm_with_the_belief_and_goal_ghosts():
     from drake_aic.network import local_meshcat
 
-    aic = build_diagram(load_scenario("z1", duration=0.1), meshcat=local_meshcat())
+    aic = build_diagram(load_scenario("z1", changes={"run.duration": 0.1}), meshcat=local_meshcat())
     assert set(aic.ghosts) == {"goal", "belief"}
     for ghost in aic.ghosts.values():
         assert ghost.num_positions() == 6
@@ -164,23 +164,23 @@ def _mistakes(tmp_path):
     bare = _no_inertia_urdf(tmp_path)
     return [
         (["simulate", "ur10", "--set", f"{FIELD}.model={bare}", "--set", f"{FIELD}.joints=[shoulder]",
-          "--set", f"{FIELD}.goals={{}}", "--set", "target=[0.1]", "--set", "initial_position=[0]"],
+          "--set", f"{FIELD}.goals={{}}", "--set", "task.target=[0.1]", "--set", "robot.initial_position=[0]"],
          [f"{FIELD}.model", "no_inertia.urdf", "link 'arm'", "no inertia"]),
         (["simulate", "ur10", "--set", f"{FIELD}.model={E}ur_description/urdf/ur5_robot.urdf"],
          [f"{FIELD}.model", "ur5_robot.urdf", "link 'wrist_1_link'", "implausible inertia", f"{INERTIA_SLACK:g} × m r²"]),
         (["simulate", "ur10", "--set", f"{FIELD}.joints=[shoulder_pan_joint, elbow_jiont]"],
          [f"{FIELD}.joints", "elbow_jiont", "not", "movable joints", "ur10_robot.urdf"]),
-        (["simulate", "z1", "--set", "target=[0, 3.5, -1, 0, 0, 0]"],
+        (["simulate", "z1", "--set", "task.target=[0, 3.5, -1, 0, 0, 0]"],
          ["target:", "outside the joint limits", "joint2 = 3.5"]),
         (["simulate", "ur10", "--set", f"{FIELD}.goals.b=[0, -1.57, 3.1, -1.57, -1.57, 0]"],
          [f"{FIELD}.goals.b:", "in collision", "forearm_link"]),
-        (["simulate", "ur10", "--set", "initial_position=[0, -1.57, 3.1, -1.57, -1.57, 0]"],
+        (["simulate", "ur10", "--set", "robot.initial_position=[0, -1.57, 3.1, -1.57, -1.57, 0]"],
          ["initial_position:", "in collision"]),
         (["simulate", "ur10", "--set", f"{FIELD}.model=package://nowhere/robot.urdf"],
          [f"{FIELD}.model", "'nowhere'", "package map"]),
         (["simulate", "kinova", "--set", f"{FIELD}.base=nobase"], [f"{FIELD}.base", "'nobase'", "not a frame"]),
-        (["simulate", "twodofs", "--set", "task=pick_and_place"], ["task:", "pick_and_place", "center"]),
-        (["simulate", "ur10", "--set", "robot=franka_like"], ["robot:", "panda"]),
+        (["simulate", "twodofs", "--set", "task.kind=pick_and_place"], ["task.kind:", "pick_and_place", "center"]),
+        (["simulate", "ur10", "--set", "robot.effects=franka_like"], ["robot.effects:", "panda"]),
     ]
 
 
@@ -199,7 +199,7 @@ def test_each_mistake_is_one_line_naming_the_field(tmp_path, capsys, case):
 
 def test_a_pose_of_the_wrong_size_names_the_field():
     with pytest.raises(ValueError, match=rf"^{FIELD}.goals.x: expected 1 value or 6"):
-        check_pose(load_scenario("ur10").arm, f"{FIELD}.goals.x", [0.0, 0.0])
+        check_pose(load_scenario("ur10").robot.arm, f"{FIELD}.goals.x", [0.0, 0.0])
 
 
 def test_example_robot_data_is_found_offline():
@@ -229,7 +229,7 @@ def test_an_sdf_model_loads_through_the_same_path(tmp_path):
       {link.format(name="upper", parent="base", z=0.0)}{link.format(name="lower", parent="upper", z=0.35)}
       {joint.format(name="shoulder", parent="base", child="upper")}{joint.format(name="elbow", parent="upper", child="lower")}
     </model></sdf>""")
-    robot = dataclasses.replace(load_scenario("twodofs").arm, model=str(path), joints=["shoulder", "elbow"],
+    robot = dataclasses.replace(load_scenario("twodofs").robot.arm, model=str(path), joints=["shoulder", "elbow"],
                                 base="base", goals={"a": [0.5, -0.5]})
     builder = DiagramBuilder()
     ports = add_arm(builder, robot, geometry="collision")

@@ -107,7 +107,7 @@ def _replay_uaic_cpp(o, o_prime, mu_d, c):
 
 
 def _logged(controller, *overrides):
-    s = load_scenario("panda", [f"controller={controller}", "duration=2.0", "noise_std=0.001", *overrides])
+    s = load_scenario("panda", [f"controller={controller}", "run.duration=2.0", "sensor.noise_std=0.001", *overrides])
     return s, simulate(s).data
 
 
@@ -190,15 +190,15 @@ def test_uaic_fast_and_reference_blocks_run_the_same_loop():
 
     if not compiled.AVAILABLE:
         pytest.skip(f"numba unavailable: {compiled.WHY_NOT}")
-    runs = [simulate(load_scenario("panda", ["controller=uaic", "uaic.preset=uaic_tuning", "duration=0.5",
-                                             "noise_std=0.001", f"blocks={b}"])).data for b in ("fast", "reference")]
+    runs = [simulate(load_scenario("panda", ["controller=uaic", "uaic.preset=uaic_tuning", "run.duration=0.5",
+                                             "sensor.noise_std=0.001", f"aic.blocks={b}"])).data for b in ("fast", "reference")]
     for name in ("belief", "prediction_errors", "free_energy", "actuation", "integral", "q"):
         np.testing.assert_array_equal(runs[0][name], runs[1][name], err_msg=name)
 
 
 @pytest.mark.parametrize("controller", ["uaic", "mrac"])
 def test_msd_runs_and_validation_names_the_field(controller):
-    overrides = [f"controller={controller}", "duration=1.0"]
+    overrides = [f"controller={controller}", "run.duration=1.0"]
     if controller == "mrac":  # the presets are the Panda's 7 joints: one value for the msd
         with pytest.raises(ValueError, match=r"mrac\.alpha1: expected 1 value or 1"):
             load_scenario("msd", overrides)
@@ -209,15 +209,15 @@ def test_msd_runs_and_validation_names_the_field(controller):
     with pytest.raises(ValueError, match=rf"{controller}\.preset: 'x' is unknown"):
         load_scenario("msd", [*overrides, f"{controller}.preset=x"])
     with pytest.raises(ValueError, match="kp: .* controller is"):
-        load_scenario("msd", [*overrides, "kp=1"])
+        load_scenario("msd", [*overrides, "gains.kp=1"])
 
 
 def test_uaic_fault_layer():
     """The monitor reads the u-AIC's prediction errors; with exclude the estimator reads its gate."""
     from drake_aic.runs.diagram import build_diagram
 
-    s = load_scenario("msd", ["controller=uaic", "duration=3.0", "fault_response=exclude",
-                              "faults=[{kind: bias, channel: position, joints: [1], start: 2.0, duration: 0.5, "
+    s = load_scenario("msd", ["controller=uaic", "run.duration=3.0", "faults.response=exclude",
+                              "faults.injected=[{kind: bias, channel: position, joints: [1], start: 2.0, duration: 0.5, "
                               "magnitude: 0.5}]"])
     aic = build_diagram(s)
     monitor = aic.system("fault_monitor")

@@ -20,7 +20,8 @@ numbers to ``<out>/runs/<id>.json`` as it finishes: a study stopped and started 
 only what is missing. The AIC rows also get the spectral radius of the closed loop at
 their goals (:func:`drake_aic.analysis.stability.linearize_scenario`; Drake's PID and
 computed-torque loops have continuous state, outside that analysis).
-:mod:`drake_aic.experiments.robots_report` takes the screenshots and writes the report.
+The screenshots (one per arm, :func:`screenshot`) and the linearizations are made in this
+process while the workers run the searches; :mod:`drake_aic.experiments.robots_report` writes the report.
 """
 
 import json
@@ -139,9 +140,9 @@ def mass_diagonal(scenario) -> np.ndarray:
     """The diagonal of the arm's mass matrix at its initial pose (kg·m²)."""
     from drake_aic.plants.arm import make_arm_plant
 
-    plant = make_arm_plant(scenario.arm, time_step=scenario.time_step)
+    plant = make_arm_plant(scenario.robot.arm, time_step=scenario.run.time_step)
     context = plant.CreateDefaultContext()
-    plant.SetPositions(context, scenario.per_joint("initial_position"))
+    plant.SetPositions(context, scenario.per_joint("robot.initial_position"))
     return np.diag(plant.CalcMassMatrix(context)).copy()
 
 
@@ -155,7 +156,7 @@ def learning_changes() -> dict:
 
 def tunings(base, m_diag) -> dict:
     """The searched controllers of one arm, by name."""
-    kappa_a = base.per_joint("kappa_a")
+    kappa_a = base.per_joint("aic.kappa_a")
     search = PLAN["search"]
 
     def floats(v):
@@ -163,15 +164,15 @@ def tunings(base, m_diag) -> dict:
 
     rules = {
         "aic": ("c", "κ_a = c × the Panda's κ_a; the belief's gains and the precisions the Panda's",
-                lambda c: {"kappa_a": floats(c * kappa_a)}),
+                lambda c: {"aic.kappa_a": floats(c * kappa_a)}),
         "aic_learn": ("c", "as the AIC without learning, learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹",
-                      lambda c: {"kappa_a": floats(c * kappa_a), **learning_changes()}),
+                      lambda c: {"aic.kappa_a": floats(c * kappa_a), **learning_changes()}),
         "pid": ("ω (rad/s)", "kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω (M at the home pose)",
-                lambda w: {"controller": "pid", "kp": floats(3 * m_diag * w**2), "ki": floats(m_diag * w**3),
-                           "kd": floats(3 * m_diag * w)}),
+                lambda w: {"controller": "pid", "gains.kp": floats(3 * m_diag * w**2),
+                           "gains.ki": floats(m_diag * w**3), "gains.kd": floats(3 * m_diag * w)}),
         "idc": ("ω (rad/s)", "kp = 3ω², ki = ω³, kd = 3ω (accelerations), on the payload-free model",
-                lambda w: {"controller": "inverse_dynamics", "kp": [float(3 * w**2)], "ki": [float(w**3)],
-                           "kd": [float(3 * w)]}),
+                lambda w: {"controller": "inverse_dynamics", "gains.kp": [float(3 * w**2)],
+                           "gains.ki": [float(w**3)], "gains.kd": [float(3 * w)]}),
     }
     return {name: Tuning(name, p, rule, float(search[name]["lo"]), float(search[name]["hi"]), f)
             for name, (p, rule, f) in rules.items()}
@@ -181,26 +182,31 @@ def tasks(base, arm: str, quick: bool) -> dict:
     """The step and the two-goal schedule of ``arm`` as typed changes of its scenario."""
     q = PLAN["quick"] if quick else {}
     spec = PLAN["arms"][arm]
-    goals = {name: [float(v) for v in np.broadcast_to(base.arm.goals[name], (base.num_joints,))]
+    goals = {name: [float(v) for v in np.broadcast_to(base.robot.arm.goals[name], (base.num_joints,))]
              for name in spec["schedule"]}
-    step = {"task": "step", "target": [float(v) for v in np.broadcast_to(base.arm.goals[spec["step"]], (base.num_joints,))],
-            "duration": float(q.get("step_duration", PLAN["step_duration"]))}
-    schedule = {"task": "goals", "arm.goals": goals, "duration": float(q.get("schedule_duration", PLAN["schedule_duration"]))}
+    target = [float(v) for v in np.broadcast_to(base.robot.arm.goals[spec["step"]], (base.num_joints,))]
+    step = {"task.kind": "step", "task.target": target,
+            "run.duration": float(q.get("step_duration", PLAN["step_duration"]))}
+    schedule = {"task.kind": "goals", "robot.arm.goals": goals,
+                "run.duration": float(q.get("schedule_duration", PLAN["schedule_duration"]))}
     return {"step": step, "schedule": schedule}
 
 
 # ---------------------------------------------------------------------------- the study
 def run_all(out_dir: str, *, workers=None, scheduler=None, quick: bool = False) -> dict:
-    """Every run of the study; returns, per arm, its target, searches and rows."""
+    """Every run of the study; returns, per arm, its target, searches, rows, spectral radii and
+    (unless quick) its screenshot."""
     from drake_aic.config import load_scenario
     from drake_aic.experiments.panda import _in_threads, gain_search
-    from drake_aic.runs.sweep import Runner, apply
+    from drake_aic.config import apply
+    from drake_aic.runs.sweep import Runner
 
     start = time.perf_counter()
     q = PLAN["quick"] if quick else {}
     arms = list(q.get("arms", PLAN["arms"]))
     max_steps = int(q.get("max_search_steps", PLAN["max_search_steps"]))
     tolerance = float(PLAN["match_tolerance"])
+    screenshots = not quick or bool(q.get("screenshots", False))
     study: dict = {}
     with Runner(scheduler, workers) as runner:
         store = Store(runner, os.path.join(out_dir, "runs"))
@@ -210,7 +216,7 @@ def run_all(out_dir: str, *, workers=None, scheduler=None, quick: bool = False) 
             base = load_scenario(arm)
             t = tasks(base, arm, quick)
             step, schedule = apply(base, t["step"]), apply(base, t["schedule"])
-            e0 = float(np.mean(np.abs(step.per_joint("target") - step.per_joint("initial_position"))))
+            e0 = float(np.mean(np.abs(step.per_joint("task.target") - step.per_joint("robot.initial_position"))))
             target = float(PLAN["target_ratio"]) * e0
             m_diag = mass_diagonal(base)
             found = {}
@@ -225,6 +231,8 @@ def run_all(out_dir: str, *, workers=None, scheduler=None, quick: bool = False) 
 
             all_tunings = tunings(base, m_diag)
             reference = store.run([step, schedule], priority=2)
+            if screenshots:  # drawn in this process while the workers run the searches
+                shots[arm] = screenshot(step, arm, out_dir)
             _in_threads([lambda n=n, tu=tu: search(n, tu) for n, tu in all_tunings.items()])
             scenarios = {"panda_gains": {"step": step, "schedule": schedule}}
             for name, tu in all_tunings.items():
@@ -235,14 +243,26 @@ def run_all(out_dir: str, *, workers=None, scheduler=None, quick: bool = False) 
                 rows[name] = dict(zip(("step", "schedule"), store.run(
                     [scenarios[name]["step"], scenarios[name]["schedule"]], priority=1)))
             study[arm] = dict(base=base, e0=e0, target=target, m_diag=m_diag.tolist(), found=found,
-                              tunings=all_tunings, scenarios=scenarios, rows=rows)
+                              tunings=all_tunings, scenarios=scenarios, rows=rows,
+                              radius=spectral_radii(scenarios))  # while the workers run the other arms
 
+        shots: dict = {}
         _in_threads([lambda a=a: one_arm(a) for a in arms])
         workers_used = len(runner.client.scheduler_info().get("workers", {}))
-    for arm in arms:
-        study[arm]["radius"] = spectral_radii(study[arm]["scenarios"])
     return dict(arms=arms, study=study, quick=quick, ran=store.ran, reused=store.reused, cpu=store.cpu,
-                workers=workers_used, wall=time.perf_counter() - start)
+                workers=workers_used, wall=time.perf_counter() - start, shots=shots)
+
+
+def screenshot(scenario, arm: str, out_dir: str) -> str:
+    """The last frame of ``scenario`` cut to ``screenshot_duration``, drawn by Meshcat with the
+    belief and goal ghosts, as ``<out_dir>/<arm>.png`` (headless Chromium,
+    :func:`drake_aic.viewer.browser.screenshot`); returns the file name."""
+    from drake_aic.runs.simulate import simulate_watched
+
+    name = f"{arm}.png"
+    simulate_watched(scenario.replace({"run.duration": float(PLAN["screenshot_duration"])}),
+                     screenshot=os.path.join(out_dir, name))
+    return name
 
 
 def spectral_radii(scenarios: dict) -> dict:
@@ -262,17 +282,16 @@ def spectral_radii(scenarios: dict) -> dict:
     return out
 
 
-def transfers(entry: dict) -> dict:
-    """Whether the Panda's gains transfer to this arm, and why not (plan: the rule)."""
-    rows, radius = entry["rows"]["panda_gains"], entry["radius"]
-    reasons = []
-    for task, row in rows.items():
-        if row["status"] != "complete":
-            reasons.append(f"the {task} run {row['status']}")
-    if any(radius[("panda_gains", task)] >= 1 for task in rows):
+def transfers(rows: dict, target: float) -> dict:
+    """Whether the Panda's gains transfer to an arm, and why not (the plan's rule), from its table
+    rows ``rows[(controller, task)]`` (records of :func:`drake_aic.experiments.robots_report.table`)."""
+    mine = {task: r for (name, task), r in rows.items() if name == "panda_gains"}
+    reasons = [f"the {task} run {r['status']}" for task, r in mine.items() if r["status"] != "complete"]
+    if any(not r["spectral_radius"] < 1 for r in mine.values()):
         reasons.append("unstable at a goal (spectral radius ≥ 1)")
-    if any(row["metrics"].get("effort_limited_steps", 0) > 0 for row in rows.values()):
+    if any(r["effort_limited_steps"] > 0 for r in mine.values()):
         reasons.append("it reaches an effort limit")
-    if _mae(rows["step"]) > entry["target"] * (1 + float(PLAN["match_tolerance"])):
+    step = mine["step"]
+    if step["status"] != "complete" or step["mae"] > target * (1 + float(PLAN["match_tolerance"])):
         reasons.append("its step is slower than the target")
     return {"transfers": not reasons, "reasons": reasons}

@@ -246,10 +246,10 @@ def warm_up(scenario, config: ClientConfig) -> None:
     builder = DiagramBuilder()
     add_lcm_client(builder, scenario, lcm, dataclasses.replace(config, loop="status_driven"), capacity=4)
     simulator = Simulator(builder.Build())
-    lcm.Publish(config.status_channel, make_status(0, scenario.per_joint("initial_position"), np.zeros(n)).encode())
+    lcm.Publish(config.status_channel, make_status(0, scenario.per_joint("robot.initial_position"), np.zeros(n)).encode())
     lcm.HandleSubscriptions(0)
     simulator.Initialize()
-    simulator.AdvanceTo(scenario.time_step)
+    simulator.AdvanceTo(scenario.run.time_step)
 
 
 def add_lcm_client(builder, scenario, lcm, config: ClientConfig = ClientConfig(), *, start_time: float = 0.0,
@@ -259,7 +259,7 @@ def add_lcm_client(builder, scenario, lcm, config: ClientConfig = ClientConfig()
     from drake_aic.plants.torque_limiter import PANDA_TORQUE_RATE_LIMIT, TorqueLimiter
     from drake_aic.runs.targets import add_target_source
 
-    s, n, h = scenario, scenario.num_joints, scenario.time_step
+    s, n, h = scenario, scenario.num_joints, scenario.run.time_step
     if config.loop == "free_running":
         builder.AddNamedSystem("lcm", LcmInterfaceSystem(lcm))
     cpp = builder.AddNamedSystem("status_subscriber", LcmSubscriberSystem.Make(
@@ -381,9 +381,9 @@ def drive(scenario, lcm, config: ClientConfig = ClientConfig(), *, bus=None):
     from drake_aic.runs.signals import received, stop_requested
     from drake_aic.runs.simulate import Run, collect, summarize
 
-    s, h = scenario, scenario.time_step
-    if s.plant != "panda":
-        raise ValueError(f"plant: drive needs plant: panda (the Panda protocol), got '{s.plant}'")
+    s, h = scenario, scenario.run.time_step
+    if s.robot.plant != "panda":
+        raise ValueError(f"plant: drive needs plant: panda (the Panda protocol), got '{s.robot.plant}'")
     warm_up(s, config)  # numba loads its kernels on their first call: not while statuses arrive
     tap = StatusTap(lcm, config.status_channel, capacity=2 * s.num_steps + 1000)
     bus = bus or WallBus(lcm, tap)

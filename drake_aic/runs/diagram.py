@@ -61,7 +61,6 @@ from pydrake.common import RandomDistribution
 from drake_aic.aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.aic.aic_controller import AicController
-from drake_aic.aic.params import AicParams, LearningParams
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
 from drake_aic.faults.fault_monitor import FaultMonitor
 from drake_aic.plants import PlantPorts
@@ -102,11 +101,11 @@ class AicDiagram:
         """A root context with the scenario's initial state and noise seed."""
         s = self.scenario
         context = self.diagram.CreateDefaultContext()
-        self.diagram.SetRandomContext(context, RandomGenerator(s.seed))
+        self.diagram.SetRandomContext(context, RandomGenerator(s.run.seed))
         plant = self.plant_ports.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetPositions(plant_context, s.per_joint("initial_position"))
-        plant.SetVelocities(plant_context, s.per_joint("initial_velocity"))
+        plant.SetPositions(plant_context, s.per_joint("robot.initial_position"))
+        plant.SetVelocities(plant_context, s.per_joint("robot.initial_velocity"))
         if hasattr(self.plant_ports, "initialize"):
             self.plant_ports.initialize(context)
         if s.controller in ("pid", "pd"):
@@ -127,13 +126,13 @@ def add_sensor(builder, state_port, scenario: Scenario):
     only in the discrete phase, so the blocks at step k see exactly the logged observation
     (the first sample, before any draw, is zero)."""
     n = scenario.num_joints
-    std = scenario.per_joint("noise_std")
+    std = scenario.per_joint("sensor.noise_std")
     inner = DiagramBuilder()
     if np.any(std > 0):
         noise = inner.AddNamedSystem(
-            "noise", RandomSource(RandomDistribution.kGaussian, 2 * n, sampling_interval_sec=scenario.time_step)
+            "noise", RandomSource(RandomDistribution.kGaussian, 2 * n, sampling_interval_sec=scenario.run.time_step)
         )
-        hold = inner.AddNamedSystem("noise_hold", ZeroOrderHold(scenario.time_step, 2 * n))
+        hold = inner.AddNamedSystem("noise_hold", ZeroOrderHold(scenario.run.time_step, 2 * n))
         scale = inner.AddNamedSystem("noise_std", Gain(np.concatenate([std, std])))
         add = inner.AddNamedSystem("add_noise", Adder(2, 2 * n))
         inner.Connect(noise.get_output_port(), hold.get_input_port())
@@ -154,23 +153,23 @@ def add_plant(builder, scenario: Scenario, *, drawn: bool = False) -> PlantPorts
     """Adds the scenario's plant. ``drawn``: register its visual geometry (a viewer needs
     it); otherwise it has none, which keeps SceneGraph out of every step (the Panda's
     collision meshes are for SceneGraph's queries: ``add_panda(..., geometry="collision")``)."""
-    if scenario.plant == "msd":
+    if scenario.robot.plant == "msd":
         from drake_aic.plants.msd import add_mass_spring_damper
 
-        m = scenario.msd
+        m = scenario.robot.msd
         return add_mass_spring_damper(
-            builder, mass=m.mass, stiffness=m.stiffness, damping=m.damping, time_step=scenario.time_step,
+            builder, mass=m.mass, stiffness=m.stiffness, damping=m.damping, time_step=scenario.run.time_step,
             geometry=drawn,
         )
-    if scenario.plant == "arm":
+    if scenario.robot.plant == "arm":
         from drake_aic.plants.arm import add_arm
 
-        return add_arm(builder, scenario.arm, time_step=scenario.time_step, payload_mass=scenario.payload_mass,
-                       geometry="visual" if drawn else "none", initial_position=scenario.per_joint("initial_position"))
+        return add_arm(builder, scenario.robot.arm, time_step=scenario.run.time_step, payload_mass=scenario.robot.payload_mass,
+                       geometry="visual" if drawn else "none", initial_position=scenario.per_joint("robot.initial_position"))
     from drake_aic.plants.panda import add_panda
 
     return add_panda(
-        builder, time_step=scenario.time_step, payload_mass=scenario.payload_mass, effects=scenario.franka_effects,
+        builder, time_step=scenario.run.time_step, payload_mass=scenario.robot.payload_mass, effects=scenario.franka_effects,
         geometry="visual" if drawn else "none",
     )
 
@@ -181,12 +180,12 @@ def add_sensor_faults(builder, observation, scenario: Scenario):
     block = builder.AddNamedSystem(
         "sensor_faults",
         SensorFaults(
-            s.faults,
+            s.faults.injected,
             num_joints=s.num_joints,
-            time_step=s.time_step,
+            time_step=s.run.time_step,
             num_steps=s.num_steps,
-            initial_observation=np.concatenate([s.per_joint("initial_position"), s.per_joint("initial_velocity")]),
-            seed=s.seed,
+            initial_observation=np.concatenate([s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")]),
+            seed=s.run.seed,
         ),
     )
     builder.Connect(observation, block.get_input_port())
@@ -198,20 +197,12 @@ def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_
     s = scenario
     monitor = builder.AddNamedSystem(
         "fault_monitor",
-        FaultMonitor(s.num_joints, s.time_step, s.fault_window, s.fault_threshold, s.fault_response, s.fault_arm_time),
+        FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time),
     )
     builder.Connect(estimator.GetOutputPort("prediction_errors"), monitor.GetInputPort("prediction_errors"))
     builder.Connect(precision, monitor.GetInputPort("sensory_precision"))
     builder.Connect(sample_rejected, monitor.GetInputPort("sample_rejected"))
     return monitor
-
-
-def aic_params(scenario: Scenario) -> tuple[AicParams, LearningParams]:
-    """The scenario's ``aic`` and ``learning`` groups (its flat fields of those names)."""
-    return tuple(
-        group(**{f.name: getattr(scenario, f.name) for f in dataclasses.fields(group)})
-        for group in (AicParams, LearningParams)
-    )
 
 
 def add_aic_controller(builder, scenario: Scenario, observation, target, sample_rejected=None):
@@ -224,15 +215,15 @@ def add_aic_controller(builder, scenario: Scenario, observation, target, sample_
     exclude`` the monitor's gated precision feeds the controller's ``applied_precision``
     input. Returns the controller and the monitor (None without one)."""
     s = scenario
-    aic, learning = aic_params(s)
     # aic.initial_mu, initial_mu_prime empty: the initial state (so a default context of any
     # diagram holding this controller starts from the scenario's belief).
-    aic = dataclasses.replace(aic, initial_mu=aic.initial_mu or s.per_joint("initial_position").tolist(),
-                              initial_mu_prime=aic.initial_mu_prime or s.per_joint("initial_velocity").tolist())
-    exclude = sample_rejected is not None and s.fault_response == "exclude"
+    aic = dataclasses.replace(s.aic, initial_mu=s.aic.initial_mu or s.per_joint("robot.initial_position").tolist(),
+                              initial_mu_prime=s.aic.initial_mu_prime or s.per_joint("robot.initial_velocity").tolist())
+    exclude = sample_rejected is not None and s.faults.response == "exclude"
     desired = _add_desired_state(builder, s.num_joints, target)
     controller = builder.AddNamedSystem("aic", AicController(
-        num_joints=s.num_joints, time_step=s.time_step, aic=aic, learning=learning, applied_precision_input=exclude))
+        num_joints=s.num_joints, time_step=s.run.time_step, aic=aic, learning=s.learning,
+        applied_precision_input=exclude))
     builder.Connect(observation, controller.get_input_port_estimated_state())
     builder.Connect(desired, controller.get_input_port_desired_state())
     monitor = None
@@ -246,10 +237,10 @@ def add_aic_controller(builder, scenario: Scenario, observation, target, sample_
 def drake_pid_gains(scenario: Scenario):
     """kp, ki, kd of the Drake controller: the scenario's, else the AIC's equivalent PI gains."""
     s = scenario
-    kappa_a = s.per_joint("kappa_a")
-    kp = s.per_joint("kp") if s.kp else kappa_a * s.per_joint("sigma_o_prime_inv")
-    ki = s.per_joint("ki") if s.ki else kappa_a * s.per_joint("sigma_o_inv")
-    kd = s.per_joint("kd") if s.kd else np.zeros(s.num_joints)
+    kappa_a = s.per_joint("aic.kappa_a")
+    kp = s.per_joint("gains.kp") if s.gains.kp else kappa_a * s.per_joint("aic.sigma_o_prime_inv")
+    ki = s.per_joint("gains.ki") if s.gains.ki else kappa_a * s.per_joint("aic.sigma_o_inv")
+    kd = s.per_joint("gains.kd") if s.gains.kd else np.zeros(s.num_joints)
     if s.controller == "pd":
         ki = np.zeros(s.num_joints)
     return kp, ki, kd
@@ -280,15 +271,15 @@ def inverse_dynamics_model(scenario: Scenario, plant_ports: PlantPorts):
     leave gravity to the robot); the payload stays unknown, as to the AIC. Mass-spring-damper:
     the true plant itself (its spring and damper are part of the model).
     """
-    if scenario.plant == "arm":
+    if scenario.robot.plant == "arm":
         from drake_aic.plants.arm import make_arm_plant
 
-        return make_arm_plant(scenario.arm, time_step=scenario.time_step, gravity=False)
-    if scenario.plant != "panda":
+        return make_arm_plant(scenario.robot.arm, time_step=scenario.run.time_step, gravity=False)
+    if scenario.robot.plant != "panda":
         return plant_ports.plant
     from drake_aic.plants.panda import make_panda_plant
 
-    model = make_panda_plant(time_step=scenario.time_step)
+    model = make_panda_plant(time_step=scenario.run.time_step)
     model.mutable_gravity_field().set_gravity_vector([0.0, 0.0, 0.0])
     return model
 
@@ -301,8 +292,8 @@ def add_inverse_dynamics_controller(builder, scenario: Scenario, plant_ports: Pl
     are the scenario's kp, ki, kd (accelerations: 1/s², 1/s³, 1/s; ki empty = 0).
     """
     s, n = scenario, scenario.num_joints
-    kp, kd = s.per_joint("kp"), s.per_joint("kd")
-    ki = s.per_joint("ki") if s.ki else np.zeros(n)
+    kp, kd = s.per_joint("gains.kp"), s.per_joint("gains.kd")
+    ki = s.per_joint("gains.ki") if s.gains.ki else np.zeros(n)
     model = inverse_dynamics_model(s, plant_ports)
     controller = builder.AddNamedSystem(
         "controller", InverseDynamicsController(model, kp=kp, ki=ki, kd=kd, has_reference_acceleration=False)
@@ -327,7 +318,7 @@ def _add_uaic(builder, scenario: Scenario, observation, target, sample_rejected=
     monitor = None
     if sample_rejected is not None:
         monitor = add_fault_monitor(builder, scenario, estimator, precision, sample_rejected)
-        if scenario.fault_response == "exclude":
+        if scenario.faults.response == "exclude":
             precision = monitor.GetOutputPort("sensory_precision")
     builder.Connect(precision, estimator.GetInputPort("sensory_precision"))
     return estimator, controller, monitor
@@ -344,10 +335,10 @@ def _initialize_pid_integral(aic: AicDiagram, context):
         return
     target = aic.system("target")
     mu_d = target.get_output_port().Eval(target.GetMyContextFromRoot(context))
-    q0, v0 = s.per_joint("initial_position"), s.per_joint("initial_velocity")
+    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
     errors = fe.pid_limit_errors(q0, v0, mu_d)
     precisions = fe.Precisions(o=ki, o_prime=kp, mu=None, mu_prime=None)  # κ_a Σ⁻¹ with κ_a = 1
-    first_command = s.per_joint("initial_action") + s.time_step * fe.action_rate(errors, precisions, 1.0)
+    first_command = s.per_joint("aic.initial_action") + s.run.time_step * fe.action_rate(errors, precisions, 1.0)
     e0 = mu_d - q0
     integral = np.where(ki > 0, (first_command - kp * e0) / np.where(ki > 0, ki, 1.0), 0.0)
     pid_context = aic.system("controller").GetMyMutableContextFromRoot(context)
@@ -411,10 +402,10 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
                 sensor_health=monitor.GetOutputPort("sensor_health"),
                 fault_detections=monitor.GetOutputPort("detections"),
             )
-            if s.fault_response == "exclude":
+            if s.faults.response == "exclude":
                 signals["applied_precision"] = monitor.GetOutputPort("sensory_precision")
-        if s.fault_response == "safe_stop":
-            hold = builder.AddNamedSystem("safe_stop", SafeHold(s.num_joints, s.per_joint("safe_stop_damping")))
+        if s.faults.response == "safe_stop":
+            hold = builder.AddNamedSystem("safe_stop", SafeHold(s.num_joints, s.per_joint("faults.safe_stop_damping")))
             builder.Connect(actuation, hold.GetInputPort("command"))
             builder.Connect(observation, hold.GetInputPort("observation"))
             builder.Connect(monitor.GetOutputPort("stop_requested"), hold.GetInputPort("stop_requested"))
@@ -452,7 +443,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
         actuation = add_drake_pid(builder, s, observation, target).get_output_port_control()
         signals["actuation"] = actuation
 
-    if s.close_loop or s.controller == "none":
+    if s.run.close_loop or s.controller == "none":
         builder.Connect(actuation, plant_ports.actuation)
     else:
         builder.Connect(_add_zero_action(builder, s), plant_ports.actuation)
@@ -466,11 +457,11 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
 
     sinks = {}
     for name, port in signals.items() if loggers else ():
-        sinks[name] = LogVectorOutput(port, builder, publish_period=s.time_step * s.log_every)
+        sinks[name] = LogVectorOutput(port, builder, publish_period=s.run.time_step * s.log_every)
         sinks[name].set_name(f"log_{name}")
     diagram = builder.Build()
-    diagram.set_name(f"aic_{s.plant}")
+    diagram.set_name(f"aic_{s.robot.plant}")
     aic = AicDiagram(diagram=diagram, scenario=s, plant_ports=plant_ports, loggers=sinks, ghosts=ghosts if meshcat else {})
-    if s.fault_response == "safe_stop":
+    if s.faults.response == "safe_stop":
         aic.stop_checks.append(safe_stop_check(diagram.GetSubsystemByName("fault_monitor")))
     return aic
