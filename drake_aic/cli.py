@@ -4,11 +4,10 @@ Exit codes: 0 a complete run (or a command that did its work), 1 an internal err
 its traceback), 2 a user mistake (one line on stderr naming the file, field or option and
 what is allowed; no traceback), 3 a diagram written only as .dot (Graphviz missing),
 4 a run that diverged, 5 a run stopped by a fault, 130 / 143 a run interrupted by
-SIGINT / SIGTERM (its logs saved). See the README, "Runs, statuses and exit codes".
+SIGINT / SIGTERM (its logs saved). See docs/reference.md, "Runs, statuses and exit codes".
 """
 
 import argparse
-import json
 import os
 import shutil
 import signal
@@ -16,7 +15,7 @@ import sys
 import tempfile
 import warnings
 
-from drake_aic.config import ScenarioWarning, json_safe, load_scenario, shipped_scenarios
+from drake_aic.config import ScenarioWarning, load_scenario, shipped_scenarios
 from drake_aic.runs.status import excerpt
 
 REPO_DIAGRAMS = "diagrams"
@@ -25,6 +24,19 @@ EXIT_CODES = {"complete": 0, "diverged": 4, "fault_stopped": 5}
 DEMO_FILES = (
     "trajectory.npz", "scenario.yaml", "summary.json", "pick_and_place.png", "panda_diagram.svg", "panda_diagram.dot", "pick_and_place.html"
 )
+
+
+#: How long ``bench --quick`` takes (the README says the same).
+BENCH_QUICK_MINUTES = "a few minutes on a quiet 2-core machine, far longer on a loaded one"
+
+
+def _version() -> str:
+    import importlib.metadata
+
+    try:
+        return importlib.metadata.version("drake-aic")
+    except importlib.metadata.PackageNotFoundError:
+        return "unknown (not installed)"
 
 
 class UserError(Exception):
@@ -40,11 +52,24 @@ def _as_user_error(function, *args, **kwargs):
 
 
 def _scenario(args):
-    return _as_user_error(load_scenario, args.plant, args.set, config_file=args.config)
+    if args.scenario not in shipped_scenarios() and not os.path.isfile(args.scenario):
+        raise UserError(f"scenario: '{args.scenario}' is neither a shipped scenario nor a YAML file; allowed: "
+                        f"{', '.join(shipped_scenarios())} or the path of a YAML file")
+    return _as_user_error(load_scenario, args.scenario, args.set, config_file=args.config)
 
 
-def _print_summary(summary):
-    print(json.dumps(json_safe({k: v for k, v in summary.items() if k != "config"}), indent=2, allow_nan=False))
+def _scenario_name(scenario_arg: str) -> str:
+    """``msd`` for ``msd``, ``my_arm`` for ``configs/my_arm.yaml``: the default output folder's name."""
+    return os.path.splitext(os.path.basename(scenario_arg))[0]
+
+
+def _print_summary(summary, out_dir):
+    """Two lines: the status and the headline metrics (every number is in summary.json)."""
+    s = summary
+    over = next((f" ({s[k]:.4g} {k.split('_')[-1]})" for k in ("overshoot_rad", "overshoot_m") if k in s), "")
+    print(f"{s['status']}: {s['message']}")
+    print(f"MAE {s['mae']:.4g}, overshoot {s['overshoot']:.4g}{over}, settling time {s['settling_time']:.4g} s, "
+          f"final error {s['final_error']:.4g} (every number: {os.path.join(out_dir, 'summary.json')})")
 
 
 def _exit_code(status: str, signum) -> int:
@@ -103,6 +128,7 @@ def cmd_simulate(args):
     from drake_aic.runs.simulate import stop_on_signals
 
     scenario = _scenario(args)
+    args.out = args.out or os.path.join("out", _scenario_name(args.scenario))
     _as_user_error(check_out_dir, args.out)
     watch = _watch_options(args)
     saved = []
@@ -122,7 +148,7 @@ def cmd_simulate(args):
             option = "--screenshot" if args.screenshot else "--html"
             print(f"drake-aic: {option}: {str(e).splitlines()[0]}; the run was saved in {args.out}", file=sys.stderr)
             return 3
-    _print_summary(run.summary)
+    _print_summary(run.summary, args.out)
     written = [os.path.join(args.out, name) for name in ("trajectory.npz", "scenario.yaml", "summary.json")]
     written += [p for p in (args.html, args.screenshot) if p]
     print(f"wrote {', '.join(written)} (status {run.status})")
@@ -154,48 +180,48 @@ def cmd_reproduce(args):
 
     _as_user_error(check_out_dir, args.out)
 
-    if args.plant in ("stability", "faults"):
+    if args.study in ("stability", "faults"):
         # These two studies have no quick mode; the stability maps run on local processes.
-        unsupported = [o for o, given in (("--quick", args.quick), ("--scheduler", args.scheduler and args.plant == "stability"))
+        unsupported = [o for o, given in (("--quick", args.quick), ("--scheduler", args.scheduler and args.study == "stability"))
                        if given]
         if unsupported:
-            raise UserError(f"reproduce {args.plant}: {' and '.join(unsupported)} not supported; allowed: --workers N"
-                            + ("" if args.plant == "stability" else " and --scheduler"))
-    if args.plant == "stability":
+            raise UserError(f"reproduce {args.study}: {' and '.join(unsupported)} not supported; allowed: --workers N"
+                            + ("" if args.study == "stability" else " and --scheduler"))
+    if args.study == "stability":
         from drake_aic.experiments.stability import reproduce
 
         markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "stability.md")
         reproduce(args.out, markdown, workers=args.workers or 2)
         print(f"wrote figures and tables into {args.out} and {markdown}")
         return
-    if args.plant == "robots":
+    if args.study == "robots":
         from drake_aic.experiments.robots_report import reproduce as reproduce_robots
 
         markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "robots.md")
         reproduce_robots(args.out, markdown, workers=args.workers, scheduler=args.scheduler, quick=args.quick)
         print(f"wrote figures into {args.out} and {markdown}")
         return
-    if args.plant == "controllers":
+    if args.study == "controllers":
         from drake_aic.experiments.controllers import reproduce as reproduce_controllers
 
         markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "controllers.md")
         reproduce_controllers(args.out, markdown, workers=args.workers or 2, quick=args.quick)
         print(f"wrote figures and tables into {args.out} and {markdown}")
         return
-    if args.plant == "faults":
+    if args.study == "faults":
         from drake_aic.experiments.faults import reproduce as reproduce_faults
 
         markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "faults.md")
         _as_user_error(reproduce_faults, args.out, markdown, workers=args.workers or 2, scheduler=args.scheduler)
         print(f"wrote figures into {args.out} and {markdown}")
         return
-    report = {"msd": "msd.md", "panda": "results.md", "fidelity": "fidelity.md", "tau": "tau.md"}[args.plant]
+    report = {"msd": "msd.md", "panda": "results.md", "fidelity": "fidelity.md", "tau": "tau.md"}[args.study]
     markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), report)
-    if args.plant == "msd":
+    if args.study == "msd":
         from drake_aic.experiments.msd import reproduce
-    elif args.plant == "fidelity":
+    elif args.study == "fidelity":
         from drake_aic.experiments.fidelity import reproduce
-    elif args.plant == "tau":
+    elif args.study == "tau":
         from drake_aic.experiments.tau import reproduce
     else:
         from drake_aic.experiments.panda_report import reproduce
@@ -229,7 +255,7 @@ def cmd_demo(args):
         # One commit: the whole demo replaces the previous one (summary.json moves in last).
         with outputs.run_folder(args.out, legacy=DEMO_FILES) as stage:
             shutil.move(staged_replay, os.path.join(stage, "pick_and_place.html"))
-            outputs.save_npz(os.path.join(stage, "trajectory.npz"), run.data)
+            run.save_trajectory(os.path.join(stage, "trajectory.npz"))
             try:  # a figure that fails does not lose the run: it is saved without it
                 outputs.write_atomic(os.path.join(stage, "pick_and_place.png"), lambda tmp: plot_pick_and_place(run, tmp))
             except Exception as e:
@@ -242,7 +268,7 @@ def cmd_demo(args):
                 print(e, file=sys.stderr)
             diagram_files = [os.path.join(args.out, os.path.basename(p)) for p in diagram_files]
             run.write_scenario(stage)
-            outputs.write_json(os.path.join(stage, outputs.SUMMARY), run.summary)
+            outputs.write_json(os.path.join(stage, outputs.SUMMARY), run.summary_for_file())
     q, target = run.data["q"], run.data["target"]
     print("\n| joint | MAE (rad) |\n|---|---|")
     for j in range(q.shape[0]):
@@ -255,7 +281,7 @@ def cmd_demo(args):
     print(
         f"\nwrote {os.path.join(args.out, 'trajectory.npz')}, {os.path.join(args.out, 'summary.json')}, {figure}, "
         + ", ".join(diagram_files)
-        + f", {replay} (the run in Meshcat: open it in a browser; blue ghost = belief μ, green = goal μ_d)"
+        + f", {replay} (the run in Meshcat: open it in a browser; magenta ghost = belief μ, green = goal μ_d; the page has a legend)"
     )
     _report_status(run)
     if failed:
@@ -271,16 +297,17 @@ def cmd_sweep(args):
     axes = dict(_as_user_error(parse_grid_axis, g) for g in args.grid)
     if len(axes) != len(args.grid):
         raise UserError("--grid: each key may be given once")
-    base = _as_user_error(load_scenario, args.scenario, args.set, config_file=args.config)
+    base = _scenario(args)
     points = _as_user_error(grid, base, axes, zip_axes=args.zip, seeds=args.seeds, max_runs=args.max_runs)
     _as_user_error(check_out_dir, args.out, files=("results.csv", "results.parquet"))
     if args.scheduler is not None:
         _as_user_error(check_scheduler_address, args.scheduler)
     result = _as_user_error(run_sweep, points, args.out, scheduler=args.scheduler, workers=args.workers,
                             keep_trajectory="trajectory" in args.keep, force=args.force,
-                            worker_timeout=args.worker_timeout)
+                            worker_timeout=args.worker_timeout, progress=not args.quiet)
     counts = result["status"].value_counts().to_dict() if len(result) else {}
-    print(f"{len(result)} of {result.attrs['planned']} runs ({', '.join(f'{v} {k}' for k, v in counts.items()) or 'none'}); "
+    print(f"{len(result)} of {result.attrs['planned']} runs ({', '.join(f'{v} {k}' for k, v in counts.items()) or 'none'}): "
+          f"{result.attrs.get('reused', 0)} reused from {os.path.join(args.out, 'runs')}, {result.attrs.get('ran', 0)} ran; "
           f"wrote {os.path.join(args.out, 'results.parquet')} and {os.path.join(args.out, 'results.csv')}")
     if result.attrs["signal"] is not None:
         print(f"drake-aic: sweep interrupted ({signal.Signals(result.attrs['signal']).name}); the same command "
@@ -321,18 +348,24 @@ def cmd_stability(args):
     base = _scenario(args)
     grid = _as_user_error(st.parse_grid, args.grid)
     _as_user_error(check_out_dir, args.out)
-    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=args.workers, eigenvalues=True)
+    workers = args.workers or os.cpu_count() or 1
+    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=workers, eigenvalues=True)
     written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
-    written += write_maps(rows, grid, args.out, title=args.plant)
-    print(f"{st.LEARNER_NOTE}; {st.LIMITS_NOTE}")
-    for r in rows[:20]:
-        varied = ", ".join(f"{k} = {r[k]:g}" for k in grid)
-        print(
-            f"{varied or args.plant}: ρ = {r['spectral_radius']:.6f} ({'stable' if r['stable'] else 'UNSTABLE'}), "
-            f"slowest mode {r['slowest_rate']:+.3f} 1/s at {r['slowest_frequency_hz']:.2f} Hz (joint {r['slowest_dominant_joint']})"
-        )
-    if len(rows) > 20:
-        print(f"... {len(rows) - 20} more rows")
+    maps = write_maps(rows, grid, args.out, title=_scenario_name(args.scenario))
+    written += maps
+    if not args.quiet:
+        print(f"{st.LEARNER_NOTE}; {st.LIMITS_NOTE}")
+        for r in rows[:20]:
+            varied = ", ".join(f"{k} = {r[k]:g}" for k in grid)
+            print(
+                f"{varied or args.scenario}: ρ = {r['spectral_radius']:.6f} ({'stable' if r['stable'] else 'UNSTABLE'}), "
+                f"slowest mode {r['slowest_rate']:+.3f} 1/s at {r['slowest_frequency_hz']:.2f} Hz (joint {r['slowest_dominant_joint']})"
+            )
+        if len(rows) > 20:
+            print(f"... {len(rows) - 20} more rows")
+    if not maps:
+        print(f"no heatmap: it needs two --grid axes (its x and y), and {len(grid)} "
+              f"{'was' if len(grid) == 1 else 'were'} given; the spectral radius of each point is in stability.csv")
     print("wrote " + ", ".join(written))
 
 
@@ -377,19 +410,25 @@ def _depth(text: str) -> int:
 
 def build_parser():
     parser = _Parser(prog="drake-aic", description="Active inference controllers as Drake systems.")
+    parser.add_argument("--version", action="version", version=f"%(prog)s {_version()}")
     sub = parser.add_subparsers(dest="command", required=True)
 
     def scenario_args(p):
-        p.add_argument("plant", choices=shipped_scenarios(), help="which shipped scenario to start from")
-        p.add_argument("--config", help="YAML file whose fields override the shipped scenario")
+        p.add_argument("scenario", metavar="SCENARIO",
+                       help=f"a shipped scenario ({', '.join(shipped_scenarios())}) or the path of a YAML scenario file")
+        p.add_argument("--config", help="YAML file whose fields override the scenario")
         p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one field (YAML value)")
 
-    def quiet_arg(p):
-        p.add_argument("--quiet", action="store_true", help="no progress bar on stderr")
+    def quiet_arg(p, what="no progress bar on stderr"):
+        p.add_argument("--quiet", action="store_true", help=what)
+
+    def workers_arg(p, what="worker processes", default="one per core"):
+        p.add_argument("--workers", type=_positive, default=None, help=f"{what} (default: {default})")
 
     p = sub.add_parser("simulate", help="run a scenario; write trajectory.npz and summary.json")
     scenario_args(p)
-    p.add_argument("--out", required=True, help="output folder (a previous run in it is replaced)")
+    p.add_argument("--out", default=None, help="output folder (default out/SCENARIO, e.g. out/msd; a previous run "
+                   "in it is replaced)")
     quiet_arg(p)
     p.add_argument("--meshcat", action="store_true", help="watch the run live in Meshcat (prints its URL)")
     p.add_argument("--fast", action="store_true", help="with --meshcat: do not pace the run to real time")
@@ -406,11 +445,15 @@ def build_parser():
 
     p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda), the robot-fidelity study, "
                        "the τ⁻¹ study, the stability maps, the fault study or the controller comparison")
-    p.add_argument("plant", choices=["msd", "panda", "fidelity", "tau", "stability", "faults", "robots", "controllers"])
+    p.add_argument("study", choices=["msd", "panda", "fidelity", "tau", "stability", "faults", "robots", "controllers"],
+                   help="msd: the paper's mass-spring-damper figures; panda: Tables I-III and Fig. 6; fidelity: those "
+                   "tables under the real robot's imperfections; tau: the τ⁻¹ learning study; stability: the maps of "
+                   "the linearized loop; faults: the sensor-fault study; robots: the AIC on other arms; controllers: "
+                   "the AIC, the u-AIC and the MRAC compared")
     p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md / "
                    "fidelity.md / tau.md / stability.md / faults.md / controllers.md)")
     p.add_argument("--quick", action="store_true", help="short runs and small grids to check the pipeline (not the results)")
-    p.add_argument("--workers", type=_positive, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    workers_arg(p, "worker processes of the embedded cluster", "one per core; 2 for stability, faults and controllers")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
     p.set_defaults(func=cmd_reproduce)
@@ -421,20 +464,20 @@ def build_parser():
         "--grid", action="append", default=[], metavar="KEY=V1,V2,...",
         help="values of one scenario field (repeat for more axes; the first two are the heatmap's)",
     )
-    p.add_argument("--workers", type=_positive, default=2, help="processes for the linearizations (default 2)")
+    workers_arg(p, "processes for the linearizations")
     p.add_argument("--out", required=True, help="folder for stability.csv, eigenvalues.csv and the heatmaps")
+    quiet_arg(p, "print only the files written (not the spectral radius of each point)")
     p.set_defaults(func=cmd_stability)
 
     p = sub.add_parser("demo", help="Panda pick-and-place with hyperparameter updates: MAE table, figure, diagram")
-    p.add_argument("--out", default="out/demo", help="output folder (a previous demo in it is replaced)")
+    p.add_argument("--out", default="out/demo", help="output folder (default %(default)s; a previous demo in it is "
+                   "replaced)")
     quiet_arg(p)
     p.add_argument("--quick", action="store_true", help=f"only the first {QUICK_DEMO_SECONDS:g} s (a check, not the demo)")
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser("sweep", help="run a grid of scenarios on Dask; write DIR/results.parquet and results.csv")
-    p.add_argument("scenario", help="a shipped scenario (msd, panda) or a YAML file")
-    p.add_argument("--config", help="YAML file whose fields override the scenario")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override one field (YAML value)")
+    scenario_args(p)
     p.add_argument("--grid", action="append", default=[], required=True, metavar="KEY=V1,V2,...",
                    help="an axis of the sweep (values as YAML: 1,2,.inf or [1,2],[3,4]); several multiply")
     p.add_argument("--zip", action="store_true", help="take the i-th value of every --grid together instead of all combinations")
@@ -446,13 +489,14 @@ def build_parser():
     p.add_argument("--out", required=True, help="output folder (runs/, results.parquet, results.csv)")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
-    p.add_argument("--workers", type=_positive, default=None, help="worker processes of the embedded cluster (default: one per core)")
+    workers_arg(p, "worker processes of the embedded cluster")
+    quiet_arg(p)
     p.add_argument("--keep", action="append", default=[], choices=["trajectory"], help="also write runs/<id>.npz")
     p.add_argument("--force", action="store_true", help="rerun runs already in --out")
     p.set_defaults(func=cmd_sweep)
 
     p = sub.add_parser("bench", help="speed and memory of the diagrams and blocks, measured against the targets")
-    p.add_argument("--quick", action="store_true", help="short runs, few repeats (indicative figures, under a minute)")
+    p.add_argument("--quick", action="store_true", help=f"short runs, few repeats (indicative figures; {BENCH_QUICK_MINUTES})")
     p.add_argument("--out", default=None, help="folder for bench.json (default out/bench)")
     p.add_argument("--report", default=None, help="Markdown report (default OUT/benchmarks.md); its plot is OUT/growth.png")
     p.add_argument("--check", action="store_true", help="exit 1 if a target is missed")

@@ -216,19 +216,33 @@ def test_log_bytes_counts_what_simulate_holds():
     aic = diagram_module.build_diagram(scenario)
     samples = len(run.data["t"])
     held = sum(a.nbytes for a in run.data.values())  # the returned copy
-    in_loggers = sum(8 * samples * (logger.get_input_port().size() + 1) for logger in aic.loggers.values())
-    assert simulate_module.log_bytes(aic) == pytest.approx(held + in_loggers, rel=0.01)
+    in_logger = 8 * samples * (aic.channels.rows + 1)  # the one logger: every channel and the sample times
+    assert simulate_module.log_bytes(aic) == pytest.approx(held + in_logger, rel=0.01)
 
 
-def test_collect_truncates_to_the_shortest_log():
+def test_one_logger_reads_every_channel_by_name():
+    """Every logged signal goes through one Multiplexer into one VectorLogSink; the channel
+    layer gives each signal's rows back by name, the same as ``collect`` and ``AicDiagram.log``."""
     from pydrake.systems.analysis import Simulator
+    from pydrake.systems.primitives import VectorLogSink
 
     aic = diagram_module.build_diagram(load_scenario("msd", ["run.duration=0.1"]))
+    sinks = [s for s in aic.diagram.GetSystems() if isinstance(s, VectorLogSink)]
+    assert [s.get_name() for s in sinks] == ["log"]
+    assert aic.channels.rows == sinks[0].get_input_port().size() == sum(c.size for c in aic.channels.channels.values())
     context = aic.create_context()
     Simulator(aic.diagram, context).AdvanceTo(0.01)
-    aic.loggers["belief"].FindMutableLog(context).AddData(0.011, np.zeros(3))  # one logger ahead
     data = collect(aic, context)
     assert _same_length(data) == 11
+    for name in aic.channels:
+        t, rows = aic.log(name, context)
+        np.testing.assert_array_equal(t, data["t"])
+        if name == "state":
+            np.testing.assert_array_equal(rows, np.vstack([data["q"], data["v"]]))
+        else:
+            np.testing.assert_array_equal(np.atleast_2d(data[name]), rows)
+    with pytest.raises(ValueError, match="belief_x.*allowed"):
+        aic.log("belief_x", context)
 
 
 def test_progress_bar_shows_time_and_real_time_factor():
@@ -244,3 +258,38 @@ def test_progress_bar_shows_time_and_real_time_factor():
     with simulate_module.progress_bar(10.0, desc="x", file=quiet, delay=0, enabled=False) as bar:
         bar.update_to(5.0)
     assert quiet.getvalue() == ""
+
+
+def test_a_first_run_says_what_it_does_once(monkeypatch, capsys):
+    """Before the progress bar, a run whose kernels are not compiled yet (or whose Panda
+    meshes are not converted yet) says so on stderr; a warm run says nothing."""
+    from drake_aic.aic.fast import compiled
+    from drake_aic.plants import meshes
+
+    scenario = load_scenario("panda", ["run.duration=0.002", "learning.learn=[tau]", "learning.kappa_tau=0.01"])  # every kernel runs
+    monkeypatch.setattr(compiled, "kernels_cached", lambda: False)
+    monkeypatch.setattr(meshes, "is_converted", lambda: False)
+    note = simulate_module.first_run_note(scenario)
+    assert "numba compiles" in note and "meshes are converted" in note and "once" in note
+    assert simulate_module.first_run_note(scenario.replace({"aic.blocks": "reference"})).count("numba") == 0
+    monkeypatch.undo()
+    simulate(scenario)  # compiles (if needed) and converts (if needed)
+    assert compiled.kernels_cached() and meshes.is_converted()
+    assert simulate_module.first_run_note(scenario) is None
+    simulate(scenario, progress=True)
+    assert "first run" not in capsys.readouterr().err
+
+
+def test_the_demo_figure_does_not_blow_up_a_small_drift():
+    """A 0.25 % drift of τ⁻¹ spans under 3 % of the τ⁻¹ panel's height; a slope over the
+    last seconds is what the precision panel reports."""
+    from drake_aic.experiments.figures import MIN_RELATIVE_SPAN, end_slope, relative_change, tau_axis_limits
+
+    t = np.linspace(0.0, 30.0, 3001)
+    tau = np.vstack([np.ones_like(t), 1.0 - 0.0025 * t / 30.0])
+    lo, hi = tau_axis_limits(tau)
+    assert hi - lo >= MIN_RELATIVE_SPAN and 0.0025 / (hi - lo) < 0.03
+    assert relative_change(tau) == pytest.approx(0.0025)
+    wide = np.vstack([np.ones_like(t), 1.0 + t])  # a large change keeps the data's own range
+    assert tau_axis_limits(wide) == pytest.approx((16.0 - 16.5, 16.0 + 16.5))
+    assert end_slope(t, 2.0 + 0.1 * t) == pytest.approx(0.1)

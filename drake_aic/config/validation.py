@@ -278,7 +278,9 @@ def _check_contradictions(s: Scenario) -> None:
             _warn(f"{_D(rate)}: {rates.tolist()} has no effect: {what} is not in learning.learn ({s.learning.learn})")
     if s.learning.learn and s.controller != "aic":
         _warn(f"learning.learn: {s.learning.learn} has no effect: controller '{s.controller}' has no learner (only controller: aic)")
-    if "tau" not in s.learning.learn:
+    # A bound warns only when it was changed from its default: a user who sets only
+    # aic.tau_inv (tau_inv=0, the pure filter) hears nothing about a bound they never set.
+    if "tau" not in s.learning.learn and not _at_default(s, "tau_inv_min"):
         finite_tau = s.per_joint("aic.tau_inv")[~s.pid_joints]
         low = s.per_joint("learning.tau_inv_min")[~s.pid_joints]
         if np.any(finite_tau < low):
@@ -286,7 +288,8 @@ def _check_contradictions(s: Scenario) -> None:
                 f"learning.tau_inv_min: {s.learning.tau_inv_min} is above aic.tau_inv ({s.aic.tau_inv}); it bounds τ⁻¹ only while tau is "
                 "learned, so it has no effect here"
             )
-    if "sensory_precision" not in s.learning.learn:
+    if "sensory_precision" not in s.learning.learn and not (
+            _at_default(s, "precision_min") and _at_default(s, "precision_max")):
         lo, hi = s.per_joint("learning.precision_min"), s.per_joint("learning.precision_max")
         for name in ("sigma_o_inv", "sigma_o_prime_inv"):
             value = s.per_joint(_D(name))
@@ -296,6 +299,14 @@ def _check_contradictions(s: Scenario) -> None:
                     f"contain {_D(name)} ({s.field(_D(name))}); they bound the precisions only while sensory_precision is "
                     "learned, so they have no effect here"
                 )
+
+
+def _at_default(s: Scenario, name: str) -> bool:
+    """Whether the per-joint learning bound ``name`` holds its default on every joint."""
+    from drake_aic.aic.params import LearningParams
+
+    default = np.resize(np.asarray(getattr(LearningParams(), name), dtype=float), s.num_joints)
+    return bool(np.array_equal(s.per_joint(f"learning.{name}"), default))
 
 
 def _warn(message: str) -> None:

@@ -30,9 +30,10 @@ after every step. A fault monitor that decides on a safe stop appends one, e.g.
 
 The monitor (``Simulator.set_monitor``) costs about 4 µs per step with no stop checks,
 and the observation guard about 6 µs (measured on the msd, whose step costs about 125 µs,
-and on the Panda, about 210 µs; README, "Runs, statuses and exit codes").
+and on the Panda, about 210 µs; docs/reference.md, "Runs, statuses and exit codes").
 """
 
+import logging
 import math
 import os
 import signal
@@ -47,6 +48,7 @@ from pydrake.systems.framework import EventStatus
 
 from drake_aic.runs import metrics
 from drake_aic.config import Scenario
+from drake_aic.runs.channels import describe_arrays, labelled_arrays, row_labels
 from drake_aic.runs.diagram import build_diagram
 from drake_aic.runs import signals
 from drake_aic.runs.signals import stop_on_signals
@@ -91,9 +93,24 @@ class Run:
         from drake_aic.runs import outputs
 
         with outputs.run_folder(out_dir, legacy=legacy) as stage:
-            outputs.save_npz(os.path.join(stage, outputs.TRAJECTORY), self.data)
+            self.save_trajectory(os.path.join(stage, outputs.TRAJECTORY))
             self.write_scenario(stage)
-            outputs.write_json(os.path.join(stage, outputs.SUMMARY), self.summary)
+            outputs.write_json(os.path.join(stage, outputs.SUMMARY), self.summary_for_file())
+
+    def save_trajectory(self, path: str) -> None:
+        """Writes the arrays with their names (every signal's row names and the list of
+        signals: :func:`drake_aic.runs.channels.labelled_arrays`) to ``path``, atomically."""
+        from drake_aic.runs.outputs import save_npz
+
+        save_npz(path, labelled_arrays(self.data, self.scenario.num_joints))
+
+    def summary_for_file(self) -> dict:
+        """The summary as summary.json holds it: with a ``trajectory`` entry (before
+        ``config``) that says how to read trajectory.npz."""
+        summary = {k: v for k, v in self.summary.items() if k != "config"}
+        summary["trajectory"] = describe_arrays(self.data)
+        summary["config"] = self.summary.get("config")
+        return summary
 
     def write_scenario(self, folder: str) -> None:
         """Writes ``scenario.yaml`` (Drake's ``yaml_dump_typed`` of the scenario) into ``folder``."""
@@ -106,14 +123,12 @@ class Run:
 # Run size
 def log_bytes(aic, log_every: int | None = None) -> int:
     """Bytes the run's logs take at one sample every ``log_every`` steps (default: the
-    scenario's): each logger's buffer (reserved up front) and the copy :func:`collect`
-    returns, for every sample of the run."""
+    scenario's): the one logger's buffer (reserved up front: every channel and the sample
+    times) and the copy :func:`collect` returns, for every sample of the run."""
     s = aic.scenario
     samples = s.num_steps // (log_every or s.log_every) + 2
-    sizes = [logger.get_input_port().size() for logger in aic.loggers.values()]
-    in_loggers = sum(sizes) + len(sizes)  # each logger keeps its own sample times
-    in_copy = sum(sizes) + 1  # collect() keeps one "t"
-    return 8 * samples * (in_loggers + in_copy)
+    rows = aic.channels.rows if aic.channels is not None else 0
+    return 8 * samples * 2 * (rows + 1)
 
 
 def check_run_size(aic) -> int:
@@ -129,7 +144,7 @@ def check_run_size(aic) -> int:
         every += 1
     raise RunTooLarge(
         f"run size: {s.run.duration:g} s logged every {s.run.time_step * s.log_every:g} s is "
-        f"{s.num_steps // s.log_every + 2:,} samples of {len(aic.loggers)} signals, "
+        f"{s.num_steps // s.log_every + 2:,} samples of {len(aic.channels)} signals, "
         f"{need / GIB:.1f} GiB of logs, above run.max_log_gib = {s.run.max_log_gib:g}; allowed: at most "
         f"run.max_log_gib, e.g. --set run.log_period={every * s.run.time_step:.6g} ({log_bytes(aic, every) / GIB:.2f} "
         f"GiB), a shorter run.duration, or --set run.max_log_gib={math.ceil(need / GIB)}"
@@ -168,55 +183,11 @@ def progress_bar(total_s: float, *, desc: str, enabled: bool = True, file=None, 
 
 # ----------------------------------------------------------------------
 # Collecting
-_COMPONENTS = {
-    "q": ("q",),
-    "v": ("v",),
-    "observation": ("o", "o'"),
-    "target": ("μ_d",),
-    "belief": ("μ", "μ'", "μ''"),
-    "prediction_errors": ("ε_o", "ε_o'", "ε_μ", "ε_μ'"),
-    "actuation": ("a",),
-    "sensory_precision": ("Σ_o⁻¹", "Σ_o'⁻¹"),
-    "tau_inverse": ("τ⁻¹",),
-    "equivalent_pid_gains": ("kp", "ki"),
-}
-
-
-_SCALARS = ("free_energy", "t")
-
-
-def entry_labels(name: str, rows, n: int) -> list[str]:
-    """Human labels of rows ``rows`` of logged signal ``name`` (n joints)."""
-    components = _COMPONENTS.get(name)
-    if name in _SCALARS:
-        return [name for _ in rows]
-    labels = []
-    for r in rows:
-        if components is not None and r < len(components) * n:
-            labels.append(f"joint {r % n + 1} {components[r // n]}")
-        else:
-            labels.append(f"row {r}")
-    return labels
-
-
 def collect(aic, context) -> dict:
-    """Logged arrays of a simulated diagram, keyed as in trajectory.npz. Every array has
-    the same number of samples (a run stopped during a publish has some loggers one sample
-    ahead; the extra sample is dropped)."""
-    n = aic.scenario.num_joints
-    logs = {name: logger.FindLog(context) for name, logger in aic.loggers.items()}
-    count = min(log.num_samples() for log in logs.values())
-    data = {}
-    for name, log in logs.items():
-        data.setdefault("t", log.sample_times()[:count].copy())
-        values = log.data()[:, :count].copy()
-        if name == "state":
-            data["q"], data["v"] = values[:n], values[n:]
-        elif name == "free_energy":
-            data["free_energy"] = values[0]
-        else:
-            data[name] = values
-    return data
+    """Logged arrays of a simulated diagram, keyed as in trajectory.npz (read through its
+    one named-channel log, :class:`~drake_aic.runs.channels.ChannelLog`): every array has
+    the same number of samples."""
+    return aic.channels.arrays(context)
 
 
 def _went_non_finite(rows: np.ndarray) -> np.ndarray:
@@ -237,7 +208,8 @@ def first_non_finite(data: dict, n: int):
             continue
         k = int(np.flatnonzero(bad.any(axis=0))[0])
         if earliest is None or k < earliest[0]:
-            labels = entry_labels(name, np.flatnonzero(bad[:, k]), n)
+            names = row_labels(name, rows.shape[0], n)
+            labels = [names[r] for r in np.flatnonzero(bad[:, k])]
             earliest = (k, name if labels == [name] else f"{name} ({', '.join(labels)})")
     if earliest is None:
         return None
@@ -328,7 +300,8 @@ def summarize(scenario: Scenario, data: dict, status: str = "complete", message:
         raise ValueError(f"status: '{status}' is unknown; allowed: {list(STATUSES)}")
     summary = {"status": status, "message": message or f"simulated {scenario.run.duration:g} s"}
     summary["simulated_time"] = float(data["t"][-1]) if len(data["t"]) else 0.0
-    summary.update(metrics.summarize(data["t"], data["q"], data["target"]))
+    unit = "m" if scenario.robot.plant == "msd" else "rad"  # the msd's q is the slider's position
+    summary.update(metrics.summarize(data["t"], data["q"], data["target"], unit=unit))
     clipped = data.get("clipped_steps")
     if clipped is None:
         summary["clipped_steps"] = 0
@@ -353,6 +326,24 @@ def summarize(scenario: Scenario, data: dict, status: str = "complete", message:
     return summary
 
 
+def first_run_note(scenario: Scenario) -> str | None:
+    """What a first run does once before it starts to simulate, or None when there is
+    nothing: numba compiling the fast blocks' kernels (10–30 s; docs/benchmarks.md,
+    "Cold start") and converting the Panda's meshes (about 5 s). Shown before the progress
+    bar, which otherwise seems to hang meanwhile."""
+    from drake_aic.aic.fast import compiled
+    from drake_aic.plants import meshes
+
+    work = []
+    if scenario.aic.blocks == "fast" and not compiled.kernels_cached():
+        work.append("numba compiles the fast blocks' kernels (10–30 s)")
+    if scenario.robot.plant == "panda" and not meshes.is_converted():
+        work.append("the Panda's meshes are converted for Drake (about 5 s, before the run)")
+    if not work:
+        return None
+    return f"first run: {' and '.join(work)}, once; later runs reuse them"
+
+
 def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None, viewer=None) -> Run:
     """Builds the scenario's diagram, simulates ``duration`` seconds (or until it stops:
     see the module docstring) and returns the Run with its status in ``run.summary``.
@@ -363,18 +354,20 @@ def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None, viewer
     thread; see :func:`stop_on_signals`). With a ``meshcat`` the run is drawn into it
     (see :mod:`drake_aic.viewer.scene`), paced by ``viewer.realtime_rate`` (a
     :class:`~drake_aic.viewer.scene.ViewerConfig`)."""
+    note = first_run_note(scenario) if progress else None  # before the build converts the meshes
     aic = build_diagram(scenario, meshcat=meshcat, viewer=viewer)
     check_run_size(aic)
+    if note:  # a run refused for its size says only why (one line)
+        print(f"drake-aic: {note}", file=sys.stderr, flush=True)
     context = aic.create_context()
     # Room for every sample up front: a growing log would reallocate (and briefly double).
     samples = scenario.num_steps // scenario.log_every + 2
     try:
-        for logger in aic.loggers.values():
-            logger.FindMutableLog(context).Reserve(samples)
+        aic.channels.reserve(context, samples)
     except MemoryError:
         raise RunTooLarge(
             f"run size: this machine (or process limit) cannot hold {log_bytes(aic) / GIB:.2f} GiB of logs "
-            f"({samples:,} samples of {len(aic.loggers)} signals); allowed: less, e.g. a larger --set log_period "
+            f"({samples:,} samples of {len(aic.channels)} signals); allowed: less, e.g. a larger --set log_period "
             "or a shorter duration"
         ) from None
     end = scenario.num_steps * scenario.run.time_step
@@ -449,23 +442,29 @@ def simulate_watched(scenario, *, live: bool = False, html: str | None = None, s
 
     from drake_aic.network import local_meshcat
 
-    meshcat = local_meshcat()
+    # Drake's own "Meshcat listening ..." line is left out: a recorded run's server dies
+    # with it, and a live run's URL is printed once, below.
+    drake_log = logging.getLogger("drake")
+    level = drake_log.level
+    drake_log.setLevel(max(level, logging.WARNING))
+    try:
+        meshcat = local_meshcat()
+    finally:
+        drake_log.setLevel(level)
     if live:
         print(f"Meshcat is serving the run at {meshcat.web_url()}", file=sys.stderr)
-    else:
-        config = replace(config, realtime_rate=0.0)
+    else:  # only recorded: as fast as it goes, drawn once a replay frame
+        config = replace(config, realtime_rate=0.0, publish_period=config.replay_period)
     record(meshcat, config=config, live=live or screenshot is not None)
     run = simulate(scenario, meshcat=meshcat, viewer=config, progress=progress)
     if save is not None:
         save(run)
     if screenshot is not None:
         from drake_aic.viewer.browser import screenshot as take
+        from drake_aic.viewer.scene import write_page
 
         with tempfile.TemporaryDirectory(prefix="drake-aic-frame-") as folder:
-            page = os.path.join(folder, "last_frame.html")
-            with open(page, "w", encoding="utf-8") as f:
-                f.write(meshcat.StaticHtml())
-            take(page, screenshot)
+            take(write_page(meshcat, os.path.join(folder, "last_frame.html")), screenshot)
     if html is not None:
         write_replay(meshcat, html)
     else:

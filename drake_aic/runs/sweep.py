@@ -483,7 +483,8 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
     stop it: the runs not started are cancelled and the tables are written with the rows
     done (also when the cluster has had no worker for ``worker_timeout`` seconds). The
     table's ``attrs`` say why it stopped early (``"stopped"``: None when every run
-    finished) and which signal arrived (``"signal"``). The CSV and the parquet file come
+    finished), which signal arrived (``"signal"``), and how many runs were ``"reused"``
+    (found in ``out_dir``) and how many ``"ran"`` now. The CSV and the parquet file come
     from the one DataFrame and are committed together (:func:`drake_aic.runs.outputs.write_table`)."""
     from drake_aic.runs import signals
     from drake_aic.runs.outputs import lock_folder, recover
@@ -497,6 +498,7 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
         recover(runs_dir, locked=True)
         records = {} if force else {i: r for i in ids if (r := _done(out_dir, i, keep_trajectory)) is not None}
         todo = {i: p for i, p in zip(ids, points) if i not in records}
+        reused = len(records)
         own = runner is None and todo
         try:
             if todo and not signals.stop_requested():
@@ -525,5 +527,6 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
                 result = table([dict(records[i], varied=dict(point_of[i].varied)) for i in dict.fromkeys(ids)
                                 if records.get(i) is not None], varied)
                 write_table(result, out_dir, "results")
-        result.attrs.update(stopped=why, signal=received(), planned=len(set(ids)))
+        result.attrs.update(stopped=why, signal=received(), planned=len(set(ids)), reused=reused,
+                            ran=sum(r is not None for r in records.values()) - reused)
     return result
