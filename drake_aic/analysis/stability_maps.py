@@ -21,6 +21,10 @@ LABELS = {
     "sigma_o_prime_inv": "Σ_o'⁻¹",
     "kappa_mu": "κ_μ (1/s)",
     "kappa_a": "κ_a (1/s)",
+    "uaic.kp": "u-AIC K_p (N·m/rad)",
+    "uaic.kd": "u-AIC K_d (N·m·s/rad)",
+    "mrac.alpha1": "MRAC α1",
+    "mrac.alpha2": "MRAC α2",
 }
 
 

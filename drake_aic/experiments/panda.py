@@ -27,6 +27,10 @@ What is run (all on the same Panda plant and diagram builder):
 * **Drake's InverseDynamicsController** (``controller: inverse_dynamics``, computed
   torque on the payload-free model) with the full PID's rule in accelerations:
   kp = 3ω², ki = ω³, kd = 3ω.
+* The **u-AIC** (``controller: uaic``, its published ``franka_dev`` estimator, the PID
+  gains scaled) and the **MRAC** baseline of Pezzato et al. (``controller: mrac``, every
+  gain of its ``franka`` preset scaled), in Table III only (Tables I–II vary the AIC's
+  own Σ_μ⁻¹ and τ⁻¹, which these controllers do not have).
 * Table III, "all controllers tuned to perform alike with no payload": each
   controller's one free scale is found by :func:`gain_search` so that its no-payload
   pick-and-place MAE equals the AIC-without-updates one within ``match_tolerance``.
@@ -47,6 +51,7 @@ from typing import Callable
 import numpy as np
 
 from drake_aic.experiments.plans import load_plan
+from drake_aic.mrac.adaptation import GAIN_FIELDS as MRAC_GAIN_FIELDS
 
 PLAN = load_plan("panda")
 # The paper's real-robot MAE (rad): case → (no updates, with updates).
@@ -73,7 +78,7 @@ def _measure(run) -> dict:
     out = {"mae_joint": err.mean(axis=1).tolist()}
     out["max_abs_actuation"] = np.abs(d["actuation"]).max(axis=1).tolist()
     out["max_abs_torque_command"] = np.abs(d["torque_command"]).max(axis=1).tolist()
-    if "belief" in d:  # the paper's printed formula, |μ_d − μ| on the belief
+    if "tau_inverse" in d:  # the AIC: the paper's printed formula, |μ_d − μ| on the belief
         out["mae_belief"] = float(np.mean(np.abs(d["target"] - d["belief"][:n])))
         out["start"] = {
             "tau": d["tau_inverse"][:, 0].tolist(),
@@ -197,6 +202,12 @@ def tunings(scenario, m_diag) -> list[Tuning]:
         s = search[name]
         return float(s["lo"]), float(s.get("hi", BASELINE["kappa_mu"])), s.get("nominal")
 
+    uaic, mrac = scenario.uaic.resolved(), scenario.mrac.resolved()
+
+    def scaled(group, params, names, c):
+        return {f"{group}.{name}": _floats(c * np.asarray(getattr(params, name), float)) for name in names}
+
+    mrac_gains = [name for name in MRAC_GAIN_FIELDS if name not in ("omega", "zeta", "l1", "l2")]
     return [
         Tuning("baseline", "baseline AIC (Pezzato et al.)", "κ_μ (1/s)",
                f"its published precisions and κ_a = {BASELINE['kappa_a']:g}; κ_μ searched below its published "
@@ -219,7 +230,20 @@ def tunings(scenario, m_diag) -> list[Tuning]:
                "multiplies by M(q)), on the payload-free model",
                *rng("idc"), lambda w: {"controller": "inverse_dynamics", "kp": [float(3 * w**2)],
                                        "ki": [float(w**3)], "kd": [float(3 * w)]}),
+        Tuning("uaic", f"u-AIC (Baioumy et al.), preset {uaic.preset}", "gain factor c",
+               f"K_p = c·{_g(uaic.kp)}, K_d = c·{_g(uaic.kd)}, K_i = c·{_g(uaic.ki)} (c = 1: the published "
+               "gains; its estimator as published)",
+               *rng("uaic"), lambda c: {"controller": "uaic", **scaled("uaic", uaic, ("kp", "kd", "ki"), c)}),
+        Tuning("mrac", f"MRAC (Pezzato et al.), preset {mrac.preset}", "gain factor c",
+               "α1, α2 and every adaptation gain e01 … f12 × c (c = 1: the published gains; ω, ζ as published)",
+               *rng("mrac"), lambda c: {"controller": "mrac", **scaled("mrac", mrac, mrac_gains, c)}),
     ]
+
+
+def _g(values) -> str:
+    """A per-joint list as printed: one number, or the list."""
+    values = [float(v) for v in values]
+    return f"{values[0]:g}" if len(set(values)) == 1 else "(" + ", ".join(f"{v:g}" for v in values) + ")"
 
 
 def gain_search(evaluate, lo: float, hi: float, target: float, *, nominal=None, max_steps=MAX_SEARCH_STEPS,

@@ -33,6 +33,12 @@ PANDA_TAU_INV = np.geomspace(0.25, 8.0, SIZE)
 PANDA_SENSORY = np.geomspace(0.1, 20.0, 16)  # Σ_o⁻¹ and Σ_o'⁻¹ of the learning maps
 LEARNING_CASES = (("sigma_mu_inv", 0.5), ("tau_inv", 3.0))  # the two runs that diverge without updates
 CHECKPOINT_S = 1.0  # s between the linearizations along a run with updates
+# The u-AIC (preset franka_dev) over its PD gains, and the MRAC (preset franka, adaptation frozen)
+# over its feed-forward gains (one value on every joint), on the Panda.
+UAIC_KP = np.geomspace(2.5, 250.0, SIZE)
+UAIC_KD = np.geomspace(1.0, 100.0, SIZE)
+MRAC_ALPHA1 = np.geomspace(0.2, 200.0, SIZE)
+MRAC_ALPHA2 = np.geomspace(0.02, 20.0, SIZE)
 
 
 def _jobs(base, grid):
@@ -82,6 +88,10 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
         "msd_pid_limit": (msd_pid, {"sigma_o_inv": MSD_PID_SIGMA_O_INV, "sigma_o_prime_inv": MSD_PID_SIGMA_O_PRIME_INV}),
         "panda_sigma_mu_tau": (panda, {"sigma_mu_inv": PANDA_SIGMA_MU_INV, "tau_inv": PANDA_TAU_INV}),
     }
+    uaic = load_scenario("panda", ["controller=uaic"])
+    mrac = load_scenario("panda", ["controller=mrac"])
+    maps["panda_uaic_kp_kd"] = (uaic, {"uaic.kp": UAIC_KP, "uaic.kd": UAIC_KD})
+    maps["panda_mrac_alpha"] = (mrac, {"mrac.alpha1": MRAC_ALPHA1, "mrac.alpha2": MRAC_ALPHA2})
     for key, value in LEARNING_CASES:
         grid = {"sigma_o_inv": PANDA_SENSORY, "sigma_o_prime_inv": PANDA_SENSORY}
         maps[f"panda_learning_{key}"] = (st.replace_field(panda, key, value), grid)
@@ -176,6 +186,19 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
         title = f"Panda, {sm.LABELS[key]} = {value:g}: Σ_o⁻¹ against Σ_o'⁻¹, τ⁻¹ at its start"
         panels.append((rows[f"panda_learning_{key}"], "sigma_o_inv", "sigma_o_prime_inv", title, draw))
     _map_figure(panels, os.path.join(out_dir, figures["learning"]), "where the learned precisions take the two runs that diverge without updates")
+    figures["uaic_mrac"] = "panda_uaic_mrac.png"
+    u, m = uaic.uaic.resolved(), mrac.mrac.resolved()
+    _map_figure(
+        [(rows["panda_uaic_kp_kd"], "uaic.kp", "uaic.kd",
+          f"u-AIC (preset {u.preset}: κ_μ = {u.kappa_mu[0]:g}, Σ_μ⁻¹ = {u.sigma_mu_inv[0]:g}, K_i = {u.ki[0]:g}): K_p against K_d",
+          lambda ax: _points(ax, [(u.kp[0], u.kd[0])], "o", "published K_p, K_d")),
+         (rows["panda_mrac_alpha"], "mrac.alpha1", "mrac.alpha2",
+          f"MRAC (preset {m.preset}), adaptation frozen: α1 against α2, one value on every joint",
+          lambda ax: ax.plot([min(m.alpha1), max(m.alpha1)], [m.alpha2[0]] * 2, "o-", color="k", mfc="none", ms=8,
+                             label=f"published α1 ∈ [{min(m.alpha1):g}, {max(m.alpha1):g}], α2 = {m.alpha2[0]:g}"))],
+        os.path.join(out_dir, figures["uaic_mrac"]),
+        "the group's later controllers on the Panda",
+    )
     figures["along"] = "panda_radius_along_runs.png"
     _plot_along(along, table_points, os.path.join(out_dir, figures["along"]))
 
@@ -297,4 +320,22 @@ def _numbers(msd, msd_pid, panda, rows, along, table_points, learning_runs) -> d
         k_cross = int(np.argmin(np.abs(t - crossing))) if np.isfinite(crossing) else -1
         out[f"run_{name}_po_cross"], out[f"run_{name}_pop_cross"] = po[k_cross], pop[k_cross]
     out["kappa_sigma"], out["kappa_tau"] = learning_runs[0].scenario.kappa_sigma[0], learning_runs[0].scenario.kappa_tau[0]
+    out.update(_uaic_mrac_numbers(rows))
+    return out
+
+
+def _uaic_mrac_numbers(rows) -> dict:
+    """The u-AIC's and the frozen MRAC's numbers: ρ at the published points, their slowest
+    modes, the stable share of each map."""
+    out = {}
+    for name, overrides in (("uaic", ["controller=uaic"]), ("uaic_tuning", ["controller=uaic", "uaic.preset=uaic_tuning"]),
+                            ("mrac", ["controller=mrac"])):
+        worst, lin, radii = st.linearize_scenario(load_scenario("panda", overrides))
+        slow = lin.slowest_mode()
+        out.update({f"{name}_rho": lin.spectral_radius, f"{name}_goal": worst, f"{name}_rate": slow.rate,
+                    f"{name}_freq": slow.frequency, f"{name}_joint": slow.dominant_joint,
+                    f"{name}_moving": int(lin.moving.sum()), f"{name}_states": len(lin.x_eq)})
+        out.update({f"{name}_rho_{goal}": radius for goal, radius in radii.items()})
+    for name in ("panda_uaic_kp_kd", "panda_mrac_alpha"):
+        out[f"{name}_stable_share"] = 100 * float(np.mean([r["stable"] for r in rows[name]]))
     return out

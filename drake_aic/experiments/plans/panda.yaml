@@ -56,6 +56,8 @@ search:
   pd: {lo: 0.5, hi: 8.0}
   pid3: {lo: 0.5, hi: 8.0}
   idc: {lo: 0.5, hi: 4.0}      # Drake's InverseDynamicsController, kp = 3ω², ki = ω³, kd = 3ω (ω = 6 hits the effort limits)
+  uaic: {lo: 0.02, hi: 0.5}    # the u-AIC's K_p, K_d, K_i × c (c ≥ 1 goes unstable on the wrist joints)
+  mrac: {lo: 0.05, hi: 1.0}    # the MRAC's gains × c
 
 # Fig. 6: the step from home to the goal that moves every joint (Center moves only
 # joints 2 and 4 by more than 0.04 rad), at Σ_μ⁻¹ = 0.3 I.
