@@ -81,7 +81,7 @@ def test_reproduce_panda_quick_reports_its_own_runs(panda_quick):
     reference = simulate(load_scenario("panda", changes={"run.duration": plan["quick"]["duration"]})).summary["mae"]
     assert data["target_mae"] == reference
     assert f"MAE {reference:.4f} rad" in report
-    assert {t["name"] for t in data["tuning"].values()} == {"baseline", "pid", "pd", "pid3", "idc"}
+    assert {t["name"] for t in data["tuning"].values()} == {"baseline", "pid", "pd", "pid3", "idc", "uaic", "mrac"}
     for name in ("fig6_step_sigma_mu_0.3.png", "pick_and_place.png", "tables_I_II_error.png"):
         assert (panda_quick / "results" / name).stat().st_size > 0
 

@@ -14,7 +14,6 @@ def _axis_scale(values) -> str:
 
 
 LABELS = {
-<<<<<<< HEAD
     "aic.tau_inv": "τ⁻¹",
     "aic.sigma_mu_inv": "Σ_μ⁻¹",
     "aic.sigma_mu_prime_inv": "Σ_μ'⁻¹",
@@ -22,19 +21,10 @@ LABELS = {
     "aic.sigma_o_prime_inv": "Σ_o'⁻¹",
     "aic.kappa_mu": "κ_μ (1/s)",
     "aic.kappa_a": "κ_a (1/s)",
-=======
-    "tau_inv": "τ⁻¹",
-    "sigma_mu_inv": "Σ_μ⁻¹",
-    "sigma_mu_prime_inv": "Σ_μ'⁻¹",
-    "sigma_o_inv": "Σ_o⁻¹",
-    "sigma_o_prime_inv": "Σ_o'⁻¹",
-    "kappa_mu": "κ_μ (1/s)",
-    "kappa_a": "κ_a (1/s)",
     "uaic.kp": "u-AIC K_p (N·m/rad)",
     "uaic.kd": "u-AIC K_d (N·m·s/rad)",
     "mrac.alpha1": "MRAC α1",
     "mrac.alpha2": "MRAC α2",
->>>>>>> uaic-later
 }
 
 

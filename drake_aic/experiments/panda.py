@@ -229,12 +229,8 @@ def tunings(scenario, m_diag) -> list[Tuning]:
         Tuning("idc", "Drake InverseDynamicsController (computed torque)", "ω (rad/s)",
                "kp = 3ω², ki = ω³, kd = 3ω (accelerations: the full PID's rule with M = I, since computed torque "
                "multiplies by M(q)), on the payload-free model",
-<<<<<<< HEAD
                *rng("idc"), lambda w: {"controller": "inverse_dynamics", "gains.kp": [float(3 * w**2)],
                                        "gains.ki": [float(w**3)], "gains.kd": [float(3 * w)]}),
-=======
-               *rng("idc"), lambda w: {"controller": "inverse_dynamics", "kp": [float(3 * w**2)],
-                                       "ki": [float(w**3)], "kd": [float(3 * w)]}),
         Tuning("uaic", f"u-AIC (Baioumy et al.), preset {uaic.preset}", "gain factor c",
                f"K_p = c·{_g(uaic.kp)}, K_d = c·{_g(uaic.kd)}, K_i = c·{_g(uaic.ki)} (c = 1: the published "
                "gains; its estimator as published)",
@@ -242,7 +238,6 @@ def tunings(scenario, m_diag) -> list[Tuning]:
         Tuning("mrac", f"MRAC (Pezzato et al.), preset {mrac.preset}", "gain factor c",
                "α1, α2 and every adaptation gain e01 … f12 × c (c = 1: the published gains; ω, ζ as published)",
                *rng("mrac"), lambda c: {"controller": "mrac", **scaled("mrac", mrac, mrac_gains, c)}),
->>>>>>> uaic-later
     ]
 
 
