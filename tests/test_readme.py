@@ -32,3 +32,20 @@ def test_readme_own_diagram_snippet_runs_and_the_arm_reaches_its_goal(capsys):
     F = namespace["F"]
     assert F[-1] < F[0]
     assert "after 3 s" in capsys.readouterr().out
+
+
+def test_readme_first_screen_has_the_picture_the_commands_the_example_and_the_links():
+    """What a Drake user looks for first (#22, #17): within the first 40 lines, a picture of
+    the arm and of the diagram, the two commands, the ten-line example, and links to the
+    tutorial notebook and the reference, each of which exists."""
+    first = README.read_text().splitlines()[:40]
+    text = "\n".join(first)
+    pictures = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", text)
+    assert any(p.endswith(".png") for p in pictures) and any(p.endswith(".svg") for p in pictures), pictures
+    assert "./scripts/demo" in text and "./scripts/test" in text
+    assert "```python" in text
+    for target in ("docs/tutorial.ipynb", "docs/reference.md"):
+        assert f"]({target}" in text, target
+    root = README.parent
+    for link in pictures + re.findall(r"\]\((docs/[^)#]+)", text):
+        assert (root / link).exists(), link
