@@ -2,6 +2,7 @@
 their own runs, and a wheel installed into a fresh venv gives the same numbers."""
 
 import json
+import os
 import pathlib
 import shutil
 import subprocess
@@ -84,6 +85,32 @@ def test_reproduce_panda_quick_reports_its_own_runs(panda_quick):
     assert {t["name"] for t in data["tuning"].values()} == {"baseline", "pid", "pd", "pid3", "idc", "uaic", "mrac"}
     for name in ("fig6_step_sigma_mu_0.3.png", "pick_and_place.png", "tables_I_II_error.png"):
         assert (panda_quick / "results" / name).stat().st_size > 0
+
+
+def test_reproduce_panda_again_reads_its_runs_back_and_writes_the_same_numbers(panda_quick, tmp_path, capsys):
+    """A second start on the same --out simulates nothing: every run comes from the run store
+    (<out>/.runs), and the results are the first start's; a store of other code is emptied."""
+    from drake_aic.experiments.panda_report import RUN_STORE
+
+    first = json.loads((panda_quick / "results" / panda.RESULTS_JSON).read_text())
+    again = tmp_path / "again"
+    shutil.copytree(panda_quick, again)
+    capsys.readouterr()
+    assert main(["reproduce", "panda", "--quick", "--workers", "1", "--out", str(again / "results")]) == 0
+    second = json.loads((again / "results" / panda.RESULTS_JSON).read_text())
+    def rows(data):  # (a run reached by two change sets keeps the one stored first: compare the numbers)
+        return sorted(({k: v for k, v in r.items() if k not in ("wall", "changes")} for r in data["runs"]),
+                      key=lambda r: r["key"])
+
+    assert rows(second) == rows(first)
+    assert second["tuning"] == first["tuning"] and second["chosen_learning_rates"] == first["chosen_learning_rates"]
+    report = (again / "results.md").read_text()
+    assert f"{len(first['runs'])} of the runs read back" in report
+    stamp = again / "results" / RUN_STORE / "code.txt"
+    stamp.write_text("other code\n")
+    panda.RunStore(str(stamp.parent))
+    assert "holds runs of other code" in capsys.readouterr().err
+    assert sorted(os.listdir(stamp.parent)) == ["code.txt"]
 
 
 def _fresh_venv_with_the_wheel(tmp_path):

@@ -43,6 +43,7 @@ independent runs share the workers (the searches' runs have priority).
 from __future__ import annotations
 
 import math
+import os
 import threading
 import time
 from dataclasses import dataclass
@@ -103,10 +104,12 @@ class Jobs:
     typed scenario (plan base + common changes + ``changes``), ``run(jobs)`` blocks until
     their results (dicts of metrics, ``error`` if the run failed) are in ``results``."""
 
-    def __init__(self, runner, base, common: dict):
+    def __init__(self, runner, base, common: dict, store: str | None = None):
         self.runner, self.base, self.common = runner, base, dict(common)
         self.results: dict = {}
         self._lock = threading.Lock()
+        self.store = RunStore(store) if store else None
+        self.reused = 0  # results read back from the store instead of simulated
 
     def job(self, changes: dict, keep: bool = False, *, common: bool = True) -> dict:
         from drake_aic.config import apply
@@ -124,8 +127,19 @@ class Jobs:
     def run(self, jobs, priority: int = 1) -> list[dict]:
         jobs = list(jobs)
         todo = [j for j in jobs if j["key"] not in self.results]
+        if self.store is not None:
+            for j in list(todo):
+                row = self.store.load(j)
+                if row is not None:
+                    with self._lock:
+                        self.reused += j["key"] not in self.results
+                    self._store(j, row)
+                    todo.remove(j)
         for j, f in zip(todo, self.submit(todo, priority)):
-            self._store(j, f.result())
+            row = f.result()
+            if self.store is not None:
+                self.store.save(j, row)
+            self._store(j, row)
         return [self.results[j["key"]] for j in jobs]
 
     def _store(self, job, row) -> dict:
@@ -150,6 +164,72 @@ class Jobs:
     @property
     def cpu_seconds(self) -> float:
         return sum(r["wall"] for r in self.results.values())
+
+
+class RunStore:
+    """The runs of an earlier, interrupted or finished ``reproduce panda`` in ``folder``, read
+    back instead of simulated again: ``<key>.json`` (the worker's row without its arrays) and,
+    for a kept run, ``<key>.npz`` (its arrays). The key is :func:`~drake_aic.runs.sweep.run_id`
+    (the resolved scenario and the package version); the folder also records a digest of the
+    package's source, and a store written by other code is emptied, with a note, before use."""
+
+    def __init__(self, folder: str):
+        import hashlib
+        import pathlib
+        import shutil
+        import sys
+
+        root = pathlib.Path(__file__).resolve().parents[1]
+        digest = hashlib.sha256()
+        for path in sorted(root.rglob("*.py")):
+            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
+        self.code = digest.hexdigest()[:16]
+        self.folder = folder
+        stamp = os.path.join(folder, "code.txt")
+        if os.path.isdir(folder):
+            old = open(stamp).read().strip() if os.path.isfile(stamp) else None
+            if old != self.code:
+                print(f"note: {folder} holds runs of other code ({old}); they are deleted and run again", file=sys.stderr)
+                shutil.rmtree(folder)
+        os.makedirs(folder, exist_ok=True)
+        if not os.path.isfile(stamp):
+            with open(stamp, "w") as f:
+                f.write(self.code + "\n")
+
+    def _path(self, job, ext: str) -> str:
+        return os.path.join(self.folder, job["key"] + ext)
+
+    def save(self, job, row: dict) -> None:
+        from drake_aic.runs.outputs import save_npz, write_json
+
+        if job["keep"] and row.get("data") is not None:
+            save_npz(self._path(job, ".npz"), row["data"])  # first: a row on disk always has its arrays
+        write_json(self._path(job, ".json"), {k: v for k, v in row.items() if k != "data"})
+
+    def load(self, job) -> dict | None:
+        import json
+
+        path = self._path(job, ".json")
+        if not os.path.isfile(path):
+            return None
+        with open(path) as f:
+            row = _restore(json.load(f))
+        row["data"] = None
+        if job["keep"] and row["status"] != "error":
+            if not os.path.isfile(self._path(job, ".npz")):
+                return None
+            with np.load(self._path(job, ".npz")) as z:
+                row["data"] = {k: z[k] for k in z.files}
+        return row
+
+
+def _restore(x):
+    """json_safe's inverse for numbers: the strings "inf", "-inf" and "nan" are floats again."""
+    if isinstance(x, dict):
+        return {k: _restore(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_restore(v) for v in x]
+    return float(x) if x in ("inf", "-inf", "nan") else x
 
 
 def _label(changes: dict) -> str:
@@ -328,8 +408,11 @@ def _cases():
     return cases
 
 
-def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: bool = False) -> dict:
-    """Every simulation of the report; returns the results and what chose them."""
+def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: bool = False,
+            store: str | None = None) -> dict:
+    """Every simulation of the report; returns the results and what chose them. ``store``: a
+    folder that keeps every run as it finishes (:class:`RunStore`), so that a stopped or
+    repeated ``reproduce`` simulates only what it does not hold."""
     from drake_aic.config import load_scenario
     from drake_aic.runs.sweep import Runner
     from drake_aic.runs.targets import PANDA_GOALS
@@ -347,7 +430,7 @@ def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: 
     cases = _cases()
 
     with Runner(scheduler, workers) as runner:
-        jobs = Jobs(runner, base, {"run.duration": q["duration"]} if quick else {})
+        jobs = Jobs(runner, base, {"run.duration": q["duration"]} if quick else {}, store=store)
         J = jobs.job
         print(f"Panda experiments on {runner.address}", flush=True)
 
@@ -410,7 +493,7 @@ def run_all(*, workers: int | None = None, scheduler: str | None = None, quick: 
     return dict(base=base, m_diag=m_diag, cases=cases, no_update=no_update, sweep=sweep, state=state,
                 R=jobs.results, aic_payload=aic_payload, baseline_published=baseline_published,
                 baseline_gazebo=baseline_gazebo, fig7_without=fig7_without, wall=time.perf_counter() - wall_start,
-                cpu=jobs.cpu_seconds, workers=workers, quick=quick, tunings=all_tunings)
+                cpu=jobs.cpu_seconds, workers=workers, quick=quick, tunings=all_tunings, reused=jobs.reused)
 
 
 def _in_threads(functions) -> None:

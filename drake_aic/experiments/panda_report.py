@@ -16,6 +16,8 @@ import numpy as np
 from drake_aic.experiments.figures import plot_error_traces, plot_pick_and_place, plot_step_response
 from drake_aic.experiments.report import render
 from drake_aic.experiments import panda
+
+RUN_STORE = ".runs"  # inside --out: every run as it finishes (panda.RunStore); not committed
 from drake_aic.experiments.panda import (
     BASELINE,
     BASELINE_KAPPA_A_GAZEBO,
@@ -136,6 +138,7 @@ def write_outputs(raw: dict, out_dir: str, markdown_path: str) -> None:
         wall=wall,
         cpu=raw["cpu"],
         runs=len(R),
+        reused=raw.get("reused", 0),
         workers=raw["workers"],
         quick=raw["quick"],
         m_diag=m_diag,
@@ -353,7 +356,7 @@ def _report(ctx) -> str:
     )
 
     return render(
-        "panda.md", quick=ctx["quick"], plan_outdated=plan_outdated, tuned=tuned, runs=ctx["runs"], wall=ctx["wall"], cpu=ctx["cpu"], workers=ctx["workers"],
+        "panda.md", quick=ctx["quick"], plan_outdated=plan_outdated, tuned=tuned, runs=ctx["runs"], reused=ctx["reused"], run_store=f"{os.path.basename(os.path.normpath(ctx['out_dir']))}/{RUN_STORE}", wall=ctx["wall"], cpu=ctx["cpu"], workers=ctx["workers"],
         drake=_drake_version(), python=platform.python_version(), b=base,
         pj={name.split(".")[1]: _pj(base, name) for name in (
             "aic.action_limit", "aic.sigma_o_inv", "aic.sigma_o_prime_inv", "aic.sigma_mu_inv", "aic.sigma_mu_prime_inv",
@@ -400,7 +403,8 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, s
     """Runs Tables I–III and Fig. 6, writes the PNGs and ``panda_results.json`` into
     ``out_dir`` and the report ``markdown_path``. ``quick`` shortens everything (plan
     ``quick``) to check the pipeline; its report says so and is not the result."""
-    raw = panda.run_all(workers=workers, scheduler=scheduler, quick=quick)
+    store = os.path.join(out_dir, RUN_STORE)
+    raw = panda.run_all(workers=workers, scheduler=scheduler, quick=quick, store=store)
     write_outputs(raw, out_dir, markdown_path)
     state = raw["state"]
     tuned = {name: found["scale"] for name, found in state["tuning"].items()}
