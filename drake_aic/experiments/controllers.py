@@ -6,8 +6,8 @@ goals, sensor noise and effort limits) with no payload and Table III's heaviest 
 ``franka_like`` robot (libfranka's torque filter, a command delay, residual friction;
 drake_aic/plants/franka_effects.py). The tuned controllers are Table III's (each one's free
 scale matched to the AIC's no-payload MAE by ``gain_search``, the scales of the plan's
-``tuned_scales``: Drake's PID and IDC); the u-AIC and the MRAC run with their published
-gains (their Table III tuning is not run yet). Beside the
+``tuned_scales``); the u-AIC and the MRAC run both with their published gains and, once
+``reproduce panda`` has tuned them, at their Table III scale. Beside the
 runs, each controller's loop linearized at rest on the goals (drake_aic/analysis/stability.py;
 the MRAC with its adaptation frozen, the learner frozen). The numbers go into
 ``controllers.csv`` (one row a run) and the report ``controllers.md`` beside the figure
@@ -40,6 +40,8 @@ def lineup():
         ("aic_updates", "AIC with updates of τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹", panda.demo_scenario()),
         ("uaic", "u-AIC, published gains (franka_dev)", load_scenario("panda", changes={"controller": "uaic"})),
         ("mrac", "MRAC, published gains (franka)", load_scenario("panda", changes={"controller": "mrac"})),
+        *[(f"{name}_tuned", f"{label}, tuned (Table III)", panda.tuned_scenario(name))
+          for name, label in (("uaic", "u-AIC"), ("mrac", "MRAC")) if name in panda.PLAN["tuned_scales"]],
         ("pid", "Drake PidController, full PID, tuned (Table III)", panda.tuned_scenario("pid3")),
         ("idc", "Drake InverseDynamicsController, tuned (Table III)", panda.tuned_scenario("idc")),
     ]
@@ -115,6 +117,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler=N
     import pandas as pd
 
     from drake_aic.config import json_safe
+    from drake_aic.experiments import panda
     from drake_aic.experiments.report import render
     from drake_aic.runs.outputs import write_json, write_table
     from drake_aic.runs.sweep import simulate_many
@@ -154,7 +157,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler=N
     by_name = {t["name"]: t for t in table}
     tuned = [t for t in table if t["name"] != "aic_updates"]
     facts = dict(
-        table=table, c=by_name, payloads=[f"{m:g}" for m in PAYLOADS], robot=ROBOT, quick=quick,
+        table=table, c=by_name, scales=panda.PLAN["tuned_scales"], payloads=[f"{m:g}" for m in PAYLOADS], robot=ROBOT, quick=quick,
         runs=len(rows), workers=workers, wall_min=(time.perf_counter() - start) / 60,
         best_3kg=min(tuned, key=lambda t: t["mae"]["3"]), worst_3kg=max(tuned, key=lambda t: t["mae"]["3"]),
         best_robot=min(tuned, key=lambda t: t["robot"]), worst_robot=max(tuned, key=lambda t: t["robot"]),
