@@ -257,11 +257,25 @@ def screenshot(scenario, arm: str, out_dir: str) -> str:
     """The last frame of ``scenario`` cut to ``screenshot_duration``, drawn by Meshcat with the
     belief and goal ghosts, as ``<out_dir>/<arm>.png`` (headless Chromium,
     :func:`drake_aic.viewer.browser.screenshot`); returns the file name."""
+    from drake_aic.runs.outputs import write_atomic
     from drake_aic.runs.simulate import simulate_watched
+    from drake_aic.runs.sweep import run_id
 
     name = f"{arm}.png"
-    simulate_watched(scenario.replace({"run.duration": float(PLAN["screenshot_duration"])}),
-                     screenshot=os.path.join(out_dir, name))
+    drawn = scenario.replace({"run.duration": float(PLAN["screenshot_duration"])})
+    # Like the runs, a screenshot an earlier start took of the same scenario is kept.
+    stamp = os.path.join(out_dir, "runs", f"screenshot-{arm}.id")
+    if os.path.isfile(os.path.join(out_dir, name)) and os.path.isfile(stamp):
+        with open(stamp) as f:
+            if f.read().strip() == run_id(drawn):
+                return name
+    simulate_watched(drawn, screenshot=os.path.join(out_dir, name))
+
+    def write(tmp):
+        with open(tmp, "w") as f:
+            f.write(run_id(drawn) + "\n")
+
+    write_atomic(stamp, write)
     return name
 
 
