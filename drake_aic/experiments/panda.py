@@ -109,7 +109,7 @@ class Jobs:
         self.results: dict = {}
         self._lock = threading.Lock()
         self.store = RunStore(store) if store else None
-        self.reused = 0  # results read back from the store instead of simulated
+        self._reused: set = set()  # keys of the results read back from the store instead of simulated
 
     def job(self, changes: dict, keep: bool = False, *, common: bool = True) -> dict:
         from drake_aic.config import apply
@@ -132,7 +132,7 @@ class Jobs:
                 row = self.store.load(j)
                 if row is not None:
                     with self._lock:
-                        self.reused += j["key"] not in self.results
+                        self._reused.add(j["key"])
                     self._store(j, row)
                     todo.remove(j)
         for j, f in zip(todo, self.submit(todo, priority)):
@@ -160,6 +160,10 @@ class Jobs:
             tag = "FAILED " + result["error"] if "error" in result else f"MAE {result['mae']:.4f}"
             print(f"  [{len(self.results):3d}] {result['wall']:5.1f} s  {tag}  {_label(job['changes'])[:110]}", flush=True)
             return result
+
+    @property
+    def reused(self) -> int:
+        return len(self._reused)
 
     @property
     def cpu_seconds(self) -> float:
