@@ -169,6 +169,20 @@ def sensory_precision_rate(errors: PredictionErrors, precisions: Precisions, kap
     return -kappa_sigma * g_o, -kappa_sigma * g_op
 
 
+def sensory_precision_ramp_rate(precisions: Precisions, kappa_sigma):
+    """(dP_o/dt, dP_o'/dt) = κ_σ/(2P): eq. (11) with the errors dropped (ε² = 0), a pure
+    time ramp. With the log-det terms the precision law is Ṗ = (κ_σ/2P)(1 − P ε²), so
+    where P ε² ≪ 1 the learned precision follows this ramp; its solution is
+    P(t) = √(P₀² + κ_σ t) (:func:`time_ramp_precision`). A control for learning, not
+    the paper's method."""
+    return 0.5 * kappa_sigma / precisions.o, 0.5 * kappa_sigma / precisions.o_prime
+
+
+def time_ramp_precision(p0, kappa_sigma, t):
+    """P(t) = √(P₀² + κ_σ t), the solution of Ṗ = κ_σ/(2P) (:func:`sensory_precision_ramp_rate`)."""
+    return np.sqrt(p0 * p0 + kappa_sigma * t)
+
+
 def tau_inv_rate(errors: PredictionErrors, precisions: Precisions, belief: Belief, mu_d, kappa_tau):
     """dτ⁻¹/dt = −κ_τ ∂F/∂τ⁻¹ (eq. (12))."""
     return -kappa_tau * gradient_tau_inv(errors, precisions, belief, mu_d)

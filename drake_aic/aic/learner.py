@@ -6,7 +6,7 @@ from pydrake.systems.scalar_conversion import TemplateSystem
 
 from drake_aic.aic import free_energy as fe
 from drake_aic.aic._systems import NamedParameters, at_least, clip, per_joint
-from drake_aic.aic.params import LEARNABLE
+from drake_aic.aic.params import LEARNABLE, PRECISION_UPDATES
 
 
 @TemplateSystem.define("HyperparameterLearner_")
@@ -37,6 +37,9 @@ def HyperparameterLearner_(T):
 
         * ``sensory_precision``: P ← P − h κ_σ ½(ε² − 1/P) (½ε² without the
           log-det terms), then projected onto [precision_min, precision_max].
+          With ``precision_update="time_ramp"`` the errors are dropped:
+          P ← P + h κ_σ/(2P), the ramp P(t) ≈ √(P₀² + κ_σ t) (a control for
+          learning; without the log-det terms it holds P still).
         * ``tau``: τ⁻¹ ← τ⁻¹ + h κ_τ (P_μ ε_μ (μ_d − μ) − P_μ' ε_μ' μ'), then
           projected onto [tau_inv_min, ∞).
 
@@ -55,6 +58,8 @@ def HyperparameterLearner_(T):
             kappa_sigma, kappa_tau, precision_min, precision_max, tau_inv_min:
                 default parameter values (scalar or n).
             log_det: the F being descended has the −ln|P| terms.
+            precision_update: ``free_energy`` (eq. (11)) or ``time_ramp``
+                (eq. (11) with ε² = 0).
         """
 
         def _construct(
@@ -71,6 +76,7 @@ def HyperparameterLearner_(T):
             precision_max=np.inf,
             tau_inv_min=0.5,
             log_det=True,
+            precision_update="free_energy",
             converter=None,
         ):
             LeafSystem_[T].__init__(self, converter)
@@ -91,11 +97,15 @@ def HyperparameterLearner_(T):
                 precision_max=per_joint(precision_max, n),
                 tau_inv_min=per_joint(tau_inv_min, n),
                 log_det=bool(log_det),
+                precision_update=str(precision_update),
             )
             a = self._args
+            if a["precision_update"] not in PRECISION_UPDATES:
+                raise ValueError(f"precision_update: '{precision_update}' is unknown; allowed: {list(PRECISION_UPDATES)}")
             self._n = n
             self._learn_tau = "tau" in a["learn"]
             self._learn_precision = "sensory_precision" in a["learn"]
+            self._ramp = a["precision_update"] == "time_ramp"
             self._pid = np.isinf(a["tau_inv"])
 
             self._observation = self.DeclareVectorInputPort("observation", 2 * n)
@@ -134,7 +144,11 @@ def HyperparameterLearner_(T):
             errors = fe.prediction_errors(obs[:n], obs[n:], belief, mu_d, finite_tau)
 
             if self._learn_precision:
-                rate = fe.sensory_precision_rate(errors, precisions, kappa_sigma, log_det=self._log_det)
+                if self._ramp:
+                    rate = fe.sensory_precision_ramp_rate(precisions, kappa_sigma) if self._log_det else (
+                        0.0 * kappa_sigma, 0.0 * kappa_sigma)
+                else:
+                    rate = fe.sensory_precision_rate(errors, precisions, kappa_sigma, log_det=self._log_det)
                 lo, hi = np.concatenate((precision_min, precision_min)), np.concatenate((precision_max, precision_max))
                 new_p = clip(p_sense + h * np.concatenate(rate), lo, hi)
                 discrete_state.get_mutable_vector(self._precision).SetFromVector(new_p)

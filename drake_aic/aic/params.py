@@ -19,6 +19,10 @@ import numpy as np
 
 #: What the learner can learn: τ⁻¹ and the sensory precisions Σ_o⁻¹, Σ_o'⁻¹.
 LEARNABLE = ("tau", "sensory_precision")
+#: How a learned Σ_o⁻¹, Σ_o'⁻¹ moves: ``free_energy`` (the paper's eq. (11), gradient
+#: descent on F) or ``time_ramp`` (the same law with the errors dropped, Ṗ = κ_σ/(2P):
+#: P(t) = √(P₀² + κ_σ t) whatever happens, a control for learning).
+PRECISION_UPDATES = ("free_energy", "time_ramp")
 #: Which belief the action law reads at step k.
 ACTION_BELIEFS = ("before_update", "after_update")
 #: Which implementation of the three blocks.
@@ -82,6 +86,9 @@ class LearningParams:
         kappa_tau: κ_τ (1/s), τ⁻¹'s rate.
         tau_inv_min: the lower bound of a learned τ⁻¹.
         precision_min, precision_max: the bounds of the learned precisions.
+        precision_update: how a learned Σ_o⁻¹, Σ_o'⁻¹ moves (:data:`PRECISION_UPDATES`):
+            ``free_energy`` (eq. (11)) or ``time_ramp`` (eq. (11) with ε² = 0, the control
+            that ignores the errors).
     """
 
     learn: List[str] = field(default_factory=list)
@@ -90,6 +97,7 @@ class LearningParams:
     tau_inv_min: List[float] = _list(0.5)
     precision_min: List[float] = _list(0.01)
     precision_max: List[float] = _list(100.0)
+    precision_update: str = "free_energy"
 
 
 def per_joint(group, name: str, num_joints: int) -> np.ndarray:

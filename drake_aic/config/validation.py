@@ -12,7 +12,7 @@ import warnings
 
 import numpy as np
 
-from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, LEARNABLE
+from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, LEARNABLE, PRECISION_UPDATES
 from drake_aic.config.scenario import CONTROLLERS, EFFECT_FIELDS, MOVED, PER_JOINT, PLANTS, TASKS, Scenario
 from drake_aic.plants.franka_effects import FRICTIONS, LIBFRANKA_MAX_CUTOFF_HZ, REFLECTED_INERTIAS, ROBOTS
 
@@ -64,6 +64,9 @@ def validate(s: Scenario) -> Scenario:
     unknown = set(s.learning.learn) - set(LEARNABLE)
     if unknown:
         raise ValueError(f"learning.learn: unknown entries {sorted(unknown)}; allowed: any of {list(LEARNABLE)}")
+    if s.learning.precision_update not in PRECISION_UPDATES:
+        raise ValueError(f"learning.precision_update: '{s.learning.precision_update}' is unknown; "
+                         f"allowed: {list(PRECISION_UPDATES)}")
 
     finite = np.isfinite
     _check("time_step", s.run.time_step, lambda v: finite(v) & (v > 0) & (v <= 0.1), "0 < time_step <= 0.1 s")

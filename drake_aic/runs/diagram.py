@@ -267,6 +267,7 @@ def add_active_inference(builder, scenario: Scenario, observation, target, sampl
             precision_min=s.per_joint("learning.precision_min"),
             precision_max=s.per_joint("learning.precision_max"),
             tau_inv_min=s.per_joint("learning.tau_inv_min"),
+            precision_update=s.learning.precision_update,
             log_det=s.aic.log_det_terms,
         ),
     )

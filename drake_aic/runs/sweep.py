@@ -475,9 +475,11 @@ def table(records: list[dict], varied: Sequence[str]):
 
 def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = None, scheduler: str | None = None,
               workers: int | None = None, keep_trajectory: bool = False, force: bool = False,
-              progress: bool = True, worker_timeout: float = WORKER_TIMEOUT):
+              progress: bool | str = True, worker_timeout: float = WORKER_TIMEOUT, measure: Callable | None = None):
     """Runs ``points`` (skipping runs already in ``out_dir`` unless ``force``), writes
-    ``results.parquet`` and ``results.csv`` and returns the table.
+    ``results.parquet`` and ``results.csv`` and returns the table. ``measure(run)`` (a
+    module-level function, run on the worker) adds its metrics to each run's record;
+    ``progress`` a string names the progress bar.
 
     ``out_dir`` is locked for the sweep (a second writer is refused). SIGINT or SIGTERM
     stop it: the runs not started are cancelled and the tables are written with the rows
@@ -504,8 +506,9 @@ def run_sweep(points: Sequence[Point], out_dir: str, *, runner: Runner | None = 
             if todo and not signals.stop_requested():
                 runner = runner or Runner(scheduler, workers, worker_timeout=worker_timeout)
                 keep = ("*",) if keep_trajectory else None
-                futures = [runner.submit(p.scenario, keep=keep) for p in todo.values()]
-                with _Progress(len(set(ids)), "sweep" if progress else None, initial=len(records)) as bar:
+                futures = [runner.submit(p.scenario, keep=keep, measure=measure) for p in todo.values()]
+                desc = progress if isinstance(progress, str) else ("sweep" if progress else None)
+                with _Progress(len(set(ids)), desc, initial=len(records)) as bar:
                     def done(future):
                         row = row_of(future)
                         _save_row(out_dir, todo[row["id"]], row)

@@ -327,10 +327,11 @@ class FastController(_Role):
 
 # ----------------------------------------------------------------------------- learner
 class _LearnerCore(LeafSystem):
-    def __init__(self, n, h, initial, pid, learn, log_det):
+    def __init__(self, n, h, initial, pid, learn, log_det, ramp):
         LeafSystem.__init__(self)
         self.set_name("learner_core")
         self._n, self._h, self._pid, self._any_pid, self._log_det = n, h, pid, bool(pid.any()), log_det
+        self._ramp = bool(ramp)
         self._learn_tau, self._learn_precision = "tau" in learn, "sensory_precision" in learn
         self._u = self.DeclareVectorInputPort("inputs", 13 * n)  # inputs (8n), parameters (5n)
         self._state = self.DeclareDiscreteState(initial)
@@ -349,6 +350,7 @@ class _LearnerCore(LeafSystem):
             self._learn_precision,
             self._learn_tau,
             self._log_det,
+            self._ramp,
         )
         discrete_state.set_value(new)  # the core's only group
 
@@ -393,8 +395,9 @@ class FastLearner(_Role):
         precision_max=np.inf,
         tau_inv_min=0.5,
         log_det=True,
+        precision_update="free_energy",
     ):
-        from drake_aic.aic.params import LEARNABLE
+        from drake_aic.aic.params import LEARNABLE, PRECISION_UPDATES
 
         Diagram.__init__(self)
         n = int(num_joints)
@@ -410,7 +413,10 @@ class FastLearner(_Role):
         source = self._add_parameters(b, n, parameters)
         inputs = [("observation", 2 * n), ("belief", 3 * n), ("target", n), ("prior_precision", 2 * n)]
         stack = b.AddNamedSystem("inputs", stacker(inputs + [("parameters", 5 * n)]))
-        core = b.AddSystem(_LearnerCore(n, float(time_step), initial, np.isinf(tau), tuple(learn), bool(log_det)))
+        if precision_update not in PRECISION_UPDATES:
+            raise ValueError(f"precision_update: '{precision_update}' is unknown; allowed: {list(PRECISION_UPDATES)}")
+        core = b.AddSystem(_LearnerCore(n, float(time_step), initial, np.isinf(tau), tuple(learn), bool(log_det),
+                                        precision_update == "time_ramp"))
         b.Connect(source, stack.get_input_port(4))
         split = b.AddNamedSystem("outputs", splitter(3 * n, [("sensory_precision", 2 * n), ("tau_inverse", n)]))
         b.Connect(stack.get_output_port(), core.get_input_port())

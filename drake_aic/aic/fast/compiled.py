@@ -49,6 +49,7 @@ FUNCTIONS = (
     "belief_rate",
     "action_rate",
     "sensory_precision_rate",
+    "sensory_precision_ramp_rate",
     "tau_inv_rate",
     "pid_limit_belief",
     "pid_limit_errors",
@@ -82,6 +83,7 @@ sensory_prediction_errors = _fe["sensory_prediction_errors"]
 belief_rate = _fe["belief_rate"]
 action_rate = _fe["action_rate"]
 sensory_precision_rate = _fe["sensory_precision_rate"]
+sensory_precision_ramp_rate = _fe["sensory_precision_ramp_rate"]
 tau_inv_rate = _fe["tau_inv_rate"]
 pid_limit_belief = _fe["pid_limit_belief"]
 pid_limit_errors = _fe["pid_limit_errors"]
@@ -179,8 +181,9 @@ def controller_step(u, h, n):
     return np.concatenate((clipped, flags))
 
 
-def learner_step(u, x, h, n, pid, any_pid, learn_precision, learn_tau, log_det):
-    """[Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after one Euler step of eq. (11)–(12) and the projections."""
+def learner_step(u, x, h, n, pid, any_pid, learn_precision, learn_tau, log_det, ramp):
+    """[Σ_o⁻¹; Σ_o'⁻¹; τ⁻¹] after one Euler step of eq. (11)–(12) and the projections
+    (``ramp``: eq. (11) with ε² = 0, the time-ramp control)."""
     p = u[8 * n :]
     o, o_prime = u[:n], u[n : 2 * n]
     belief = Belief(u[2 * n : 3 * n], u[3 * n : 4 * n], u[4 * n : 5 * n])
@@ -196,7 +199,12 @@ def learner_step(u, x, h, n, pid, any_pid, learn_precision, learn_tau, log_det):
     new_p = p_sense
     new_tau = tau_inv
     if learn_precision:
-        g_o, g_op = sensory_precision_rate(errors, precisions, kappa_sigma, log_det=log_det)
+        if ramp and log_det:
+            g_o, g_op = sensory_precision_ramp_rate(precisions, kappa_sigma)
+        elif ramp:
+            g_o, g_op = 0.0 * kappa_sigma, 0.0 * kappa_sigma
+        else:
+            g_o, g_op = sensory_precision_rate(errors, precisions, kappa_sigma, log_det=log_det)
         lo = np.concatenate((precision_min, precision_min))
         hi = np.concatenate((precision_max, precision_max))
         new_p = np.minimum(np.maximum(p_sense + h * np.concatenate((g_o, g_op)), lo), hi)
