@@ -253,7 +253,9 @@ def controllers_table(table) -> list[dict]:
         for robot in dict.fromkeys(t.robot):
             s = t[(t.controller == name) & (t.robot == robot)].sort_values("value")
             row["robots"][robot] = {"mae": s.mae_q.tolist(), "status": s.status.tolist(),
-                                    "effort_limited": int(s.effort_limited_steps.sum())}
+                                    "effort_limited": int(s.effort_limited_steps.sum()),
+                                    "effort_limited_by_payload": [int(x) for x in s.effort_limited_steps],
+                                    "rate_limited_by_payload": [int(x) for x in s.rate_limited_steps]}
         rows.append(row)
     return rows
 
@@ -281,6 +283,50 @@ def facts(table, meta) -> dict:
         "cases_rechosen": {reading: case_table(table, rechoose, reading, updates="rechosen") for reading in readings},
         "controllers": controllers_table(table), **meta,
     }
+
+
+def _modes(row) -> dict:
+    keys = ("spectral_radius", "stable", "worst_goal", "least_damped_frequency_hz", "least_damped_ratio",
+            "least_damped_dominant_joint")
+    return {k: row[k] for k in keys}
+
+
+def stability_facts(quick: bool = False) -> dict:
+    """The loop linearized at every goal, learner frozen (:mod:`drake_aic.analysis.stability`):
+    on each robot of the plan's ``stability`` the tuned AIC with Σ_o⁻¹ and Σ_o'⁻¹ over their
+    grids, and Table III's baseline (its tuned scale, 0 kg); per point ρ and the least-damped
+    oscillatory mode (frequency, damping ratio, dominant joint)."""
+    from drake_aic.analysis.stability import evaluate
+    from drake_aic.config import apply, load_scenario
+
+    st = {**PLAN["stability"], **(PLAN["quick"]["stability"] if quick else {})}
+    base = load_scenario("panda")
+    grid = []
+    for robot in st["robots"]:
+        for p_o in st["sigma_o_inv"]:
+            for p_op in st["sigma_o_prime_inv"]:
+                changes = {**PLAN["robots"][robot], "aic.sigma_o_inv": float(p_o), "aic.sigma_o_prime_inv": float(p_op)}
+                row, _ = evaluate({}, apply(base, changes))
+                grid.append({"robot": robot, "sigma_o_inv": float(p_o), "sigma_o_prime_inv": float(p_op), **_modes(row)})
+    baseline = panda_experiments.tuned_scenario("baseline")
+    base_rows = {robot: _modes(evaluate({}, apply(baseline, PLAN["robots"][robot]))[0]) for robot in st["robots"]}
+    first_unstable = {}
+    for robot in st["robots"]:
+        by_p_op = {}
+        for r in grid:
+            if r["robot"] == robot:
+                by_p_op.setdefault(r["sigma_o_prime_inv"], []).append(r)
+        stable_up_to = [v for v, rs in sorted(by_p_op.items()) if all(x["stable"] for x in rs)]
+        unstable = [(v, rs) for v, rs in sorted(by_p_op.items()) if not any(x["stable"] for x in rs)]
+        first = unstable[0] if unstable else None
+        first_unstable[robot] = {
+            "stable_up_to": max(stable_up_to) if stable_up_to else None,
+            "unstable_from": first[0] if first else None,
+            "mode": max(first[1], key=lambda x: x["spectral_radius"]) if first else None,
+        }
+    tuned = {robot: next(r for r in grid if r["robot"] == robot and r["sigma_o_inv"] == st["sigma_o_inv"][0]
+                         and r["sigma_o_prime_inv"] == st["sigma_o_prime_inv"][0]) for robot in st["robots"]}
+    return {"grid": grid, "baseline": base_rows, "first_unstable": first_unstable, "tuned": tuned}
 
 
 # ============================================================================ outputs
@@ -337,6 +383,7 @@ def write_report(out_dir: str, markdown_path: str) -> None:
     meta = {k: run[k] for k in ("rechosen_kappa_sigma", "workers")}
     meta["rechoose_means"] = {float(k): v for k, v in run["rechoose_means"].items()}
     f = facts(table, meta)
+    f["stability"] = stability_facts(quick=run["quick"])
     write_json(os.path.join(out_dir, FACTS_JSON), f)
     plot_ratios(f, os.path.join(out_dir, FIGURE))
     rel = os.path.relpath(os.path.abspath(out_dir), os.path.dirname(os.path.abspath(markdown_path)))
@@ -344,7 +391,8 @@ def write_report(out_dir: str, markdown_path: str) -> None:
                   figure=f"{rel}/{FIGURE}", table_path=f"{rel}/{RESULTS}.csv", wall=run["wall"],
                   cpu=float(table.wall_time.sum()), drake=importlib.metadata.version("drake"),
                   robot_changes=PLAN["robots"], readings=PLAN["readings"], shown=[j + 1 for j in PLAN["shown_joints"]],
-                  sigma_o0=float(np.mean(load_scenario("panda").per_joint("aic.sigma_o_inv"))))
+                  sigma_o0=float(np.mean(load_scenario("panda").per_joint("aic.sigma_o_inv"))),
+                  sigma_op0=float(np.mean(load_scenario("panda").per_joint("aic.sigma_o_prime_inv"))))
 
     def write(path):
         with open(path, "w") as out:

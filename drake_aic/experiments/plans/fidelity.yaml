@@ -43,3 +43,13 @@ quick:
   robots: [ideal, franka_like]
   kappa_sigma_grid: [0.1, 1.0]
   controllers: [pid3]
+  stability: {sigma_o_inv: [1.5], sigma_o_prime_inv: [0.5, 4.0]}
+
+# The loop linearized at every goal, learner frozen (drake_aic/analysis/stability.py), on
+# these robots: the tuned AIC (Σ_μ⁻¹ = 0.1) over Σ_o⁻¹ × Σ_o'⁻¹ (the first values are the
+# shipped tuning; 5.7 and 5.5 are about where 30 s of learning at κ_σ = 1 ends), and Table
+# III's baseline at its tuned scale with no payload.
+stability:
+  robots: [ideal, franka_like]
+  sigma_o_inv: [1.5, 5.7]
+  sigma_o_prime_inv: [0.5, 1.0, 2.0, 3.0, 4.0, 5.5]
