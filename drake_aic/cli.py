@@ -179,6 +179,10 @@ def cmd_reproduce(args):
     from drake_aic.runs.outputs import check_out_dir
 
     _as_user_error(check_out_dir, args.out)
+    protocol_only = [o for o, given in (("--profile", args.profile), ("--report-only", args.report_only),
+                                         ("--collect", args.collect)) if given]
+    if protocol_only and args.study != "protocol":
+        raise UserError(f"reproduce {args.study}: {' and '.join(protocol_only)} only with reproduce protocol")
 
     if args.study in ("stability", "faults"):
         # These two studies have no quick mode; the stability maps run on local processes.
@@ -207,6 +211,14 @@ def cmd_reproduce(args):
         markdown = os.path.join(os.path.dirname(os.path.abspath(args.out)), "controllers.md")
         reproduce_controllers(args.out, markdown, workers=args.workers or 2, quick=args.quick)
         print(f"wrote figures and tables into {args.out} and {markdown}")
+        return
+    if args.study == "protocol":
+        from drake_aic.experiments.protocol import main as protocol_main
+
+        argv = ["--out", args.out] + (["--quick"] if args.quick else []) + (["--report-only"] if args.report_only else [])
+        argv += (["--workers", str(args.workers)] if args.workers else []) + (["--profile", args.profile] if args.profile else [])
+        argv += (["--collect"] if args.collect else []) + (["--scheduler", args.scheduler] if args.scheduler else [])
+        protocol_main(argv)
         return
     if args.study == "faults":
         from drake_aic.experiments.faults import reproduce as reproduce_faults
@@ -443,18 +455,25 @@ def build_parser():
     p.set_defaults(func=cmd_diagram)
 
     p = sub.add_parser("reproduce", help="regenerate the paper's figures (msd), tables (panda), the robot-fidelity study, "
-                       "the τ⁻¹ study, the stability maps, the fault study or the controller comparison")
-    p.add_argument("study", choices=["msd", "panda", "fidelity", "tau", "stability", "faults", "robots", "controllers"],
+                       "the τ⁻¹ study, the stability maps, the fault study, the controller comparison or the protocol study")
+    p.add_argument("study", choices=["msd", "panda", "fidelity", "tau", "stability", "faults", "robots", "controllers",
+                                     "protocol"],
                    help="msd: the paper's mass-spring-damper figures; panda: Tables I-III and Fig. 6; fidelity: those "
                    "tables under the real robot's imperfections; tau: the τ⁻¹ learning study; stability: the maps of "
                    "the linearized loop; faults: the sensor-fault study; robots: the AIC on other arms; controllers: "
-                   "the AIC, the u-AIC and the MRAC compared")
+                   "the AIC, the u-AIC and the MRAC compared; protocol: the paper's protocol tested (time base, controls "
+                   "for learning, seeds, held-out rates, reflected inertia)")
     p.add_argument("--out", required=True, help="figure folder; the report goes beside it (msd.md / results.md / "
-                   "fidelity.md / tau.md / stability.md / faults.md / controllers.md)")
+                   "fidelity.md / tau.md / stability.md / faults.md / controllers.md / protocol.md)")
     p.add_argument("--quick", action="store_true", help="short runs and small grids to check the pipeline (not the results)")
     workers_arg(p, "worker processes of the embedded cluster", "one per core; 2 for stability, faults and controllers")
     p.add_argument("--scheduler", default=None, metavar="tcp://HOST:PORT",
                    help="an existing Dask scheduler (default $DASK_SCHEDULER_ADDRESS, else an embedded LocalCluster)")
+    p.add_argument("--profile", choices=["core", "reduced"], default=None,
+                   help="protocol only: a smaller run of its plan (default: the full plan)")
+    p.add_argument("--report-only", action="store_true", help="protocol only: re-render the report from --out's table")
+    p.add_argument("--collect", action="store_true",
+                   help="protocol only: run nothing, the report from the runs already under --out/sweep")
     p.set_defaults(func=cmd_reproduce)
 
     p = sub.add_parser("stability", help="the closed loop linearized at the goal: spectral radius over a grid")

@@ -371,7 +371,7 @@ def test_every_scenario_argument_takes_a_yaml_file(command, tmp_path, capsys):
 
 def test_reproduce_says_what_each_study_is(capsys):
     text = _help(capsys, "reproduce")
-    for study in ("msd:", "panda:", "fidelity:", "tau:", "stability:", "faults:", "robots:", "controllers:"):
+    for study in ("msd:", "panda:", "fidelity:", "tau:", "stability:", "faults:", "robots:", "controllers:", "protocol:"):
         assert study in text, study
 
 

@@ -100,10 +100,16 @@ class TaskConfig:
             schedule: the Panda, or an arm with those goals) or ``goals`` (the robot's goals
             in the order of their names, each for an equal share of the run).
         target: μ_d of the step task.
+        segment_length: the pick-and-place's schedule: each of the baseline's five goals
+            (Center, Right, Center, Release, Center) held this long (s; the baseline: 6).
+        start: where the arm is at t = 0: ``home`` (``robot.initial_position``) or
+            ``center`` (already at the plant's Center goal).
     """
 
     kind: str = "step"
     target: List[float] = _list(1.0)
+    segment_length: float = 6.0
+    start: str = "home"
 
 
 @dataclass

@@ -195,7 +195,7 @@ def _validate_uaic_mrac(s: Scenario) -> None:
 def _validate_arm_fields(s: Scenario) -> None:
     """The robot model's fields that the per-joint checks need (the rest: drake_aic.plants.arm_checks)."""
     from drake_aic.plants.arm import RobotModel, check_joint_names
-    from drake_aic.runs.targets import PICK_AND_PLACE, named_goals
+    from drake_aic.runs.targets import PICK_AND_PLACE_GOALS, STARTS, named_goals
 
     r = s.robot
     if r.plant == "arm":
@@ -205,12 +205,20 @@ def _validate_arm_fields(s: Scenario) -> None:
         check_joint_names(r.arm)
     elif r.arm != RobotModel():
         raise ValueError(f"robot.arm: set, but robot.plant is '{r.plant}'; allowed: robot.arm only with robot.plant: arm")
+    length = s.task.segment_length
+    if isinstance(length, bool) or not isinstance(length, (int, float)) or not (math.isfinite(length) and length > 0):
+        raise ValueError(f"task.segment_length: {length!r} is out of range; allowed: 0 < segment_length < inf (s)")
+    if s.task.start not in STARTS:
+        raise ValueError(f"task.start: '{s.task.start}' is unknown; allowed: {list(STARTS)}")
+    if s.task.start == "center" and "center" not in named_goals(s):
+        raise ValueError(f"task.start: 'center' needs a Center goal (the Panda's, or robot.arm.goals.center), which "
+                         f"robot.plant: {r.plant} lacks; allowed: task.start: home")
     if s.task.kind == "step":
         return
     if r.plant == "msd":
         raise ValueError(f"task.kind: '{s.task.kind}' needs robot.plant: panda or arm")
     goals = named_goals(s)
-    needed = sorted({g for _, g in PICK_AND_PLACE}) if s.task.kind == "pick_and_place" else []
+    needed = sorted(set(PICK_AND_PLACE_GOALS)) if s.task.kind == "pick_and_place" else []
     missing = [g for g in needed if g not in goals]
     if missing or not goals:
         raise ValueError(f"task.kind: '{s.task.kind}' needs the goals {missing or 'of robot.arm.goals'}, which "

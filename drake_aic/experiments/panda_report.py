@@ -44,11 +44,11 @@ def _band() -> str:
 def _ideal_first_order_mae(scenario, tau_inv: float) -> float:
     """MAE of joints that follow the prior's path μ' = τ⁻¹(μ_d − μ) exactly from the
     initial pose through the schedule: the MAE the prior itself asks for."""
-    from drake_aic.runs.targets import target_schedule
+    from drake_aic.runs.targets import initial_position, target_schedule
 
     times, values = target_schedule(scenario)
     ends = np.append(times[1:], scenario.run.duration)
-    q = scenario.per_joint("robot.initial_position")
+    q = initial_position(scenario)
     total = 0.0
     for start, end, goal in zip(times, ends, values.T):
         span = end - start
@@ -148,6 +148,10 @@ def write_outputs(raw: dict, out_dir: str, markdown_path: str) -> None:
     os.makedirs(os.path.dirname(os.path.abspath(markdown_path)), exist_ok=True)
     with open(markdown_path, "w") as f:
         f.write(text)
+    if not raw["quick"]:  # the protocol study's block (docs/protocol.md), kept across reruns
+        from drake_aic.experiments.protocol_report import refresh_results
+
+        refresh_results(markdown_path)
     _write_json(os.path.join(out_dir, RESULTS_JSON), context)
     print(f"wrote {markdown_path} and {len(figures)} figures into {out_dir} ({wall:.0f} s wall, {len(R)} runs)")
 
@@ -205,9 +209,9 @@ def _drake_version():
 
 
 def _segment_seconds(base) -> float:
-    from drake_aic.runs.targets import PICK_AND_PLACE
+    from drake_aic.runs.targets import pick_and_place
 
-    starts = [t for t, _ in PICK_AND_PLACE] + [base.run.duration]
+    starts = [t for t, _ in pick_and_place(base)] + [base.run.duration]
     return min(b - a for a, b in zip(starts, starts[1:]))
 
 
@@ -215,12 +219,12 @@ def _report(ctx) -> str:
     """docs/results.md from templates/panda.md: the numbers and the facts its sentences depend on."""
     from drake_aic.runs import metrics
     from drake_aic.plants.panda import PANDA_EFFORT_LIMITS, PANDA_TORQUE_RATE_LIMIT
-    from drake_aic.runs.targets import PICK_AND_PLACE
+    from drake_aic.runs.targets import pick_and_place
 
     base, R, state = ctx["base"], ctx["R"], ctx["state"]
     chosen, means = state["chosen"], state["sweep_means"]
     rel = os.path.relpath(os.path.abspath(ctx["out_dir"]), os.path.dirname(os.path.abspath(ctx["markdown_path"])))
-    starts = [t for t, _ in PICK_AND_PLACE] + [base.run.duration]
+    starts = [t for t, _ in pick_and_place(base)] + [base.run.duration]
     mean = lambda x: float(np.mean(x))  # noqa: E731
 
     # -- the learning-rate sweep
@@ -360,7 +364,7 @@ def _report(ctx) -> str:
             "aic.tau_inv", "aic.kappa_mu", "aic.kappa_a", "learning.precision_min", "learning.precision_max",
             "learning.tau_inv_min", "sensor.noise_std")},
         effort_limits=PANDA_EFFORT_LIMITS, rate_limit=PANDA_TORQUE_RATE_LIMIT,
-        schedule=" → ".join(goal.capitalize() for _, goal in PICK_AND_PLACE),
+        schedule=" → ".join(goal.capitalize() for _, goal in pick_and_place(base)),
         spans=sorted({round(b - a, 6) for a, b in zip(starts, starts[1:])}),
         action_limit_is_effort=bool(np.array_equal(base.per_joint("aic.action_limit"), PANDA_EFFORT_LIMITS)),
         min_step=metrics.MIN_STEP, band=_band(), damping=float(_joint_damping(base)[0]),

@@ -65,7 +65,7 @@ from drake_aic.faults.safe_stop import SafeHold, safe_stop_check
 
 from drake_aic.faults.sensor_faults import SensorFaults
 from drake_aic.runs.channels import ChannelLog
-from drake_aic.runs.targets import add_target_source
+from drake_aic.runs.targets import add_target_source, initial_position
 
 
 @dataclass
@@ -97,7 +97,7 @@ class AicDiagram:
         self.diagram.SetRandomContext(context, RandomGenerator(s.run.seed))
         plant = self.plant_ports.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetPositions(plant_context, s.per_joint("robot.initial_position"))
+        plant.SetPositions(plant_context, initial_position(s))
         plant.SetVelocities(plant_context, s.per_joint("robot.initial_velocity"))
         if hasattr(self.plant_ports, "initialize"):
             self.plant_ports.initialize(context)
@@ -162,7 +162,7 @@ def add_plant(builder, scenario: Scenario, *, drawn: bool = False) -> PlantPorts
         from drake_aic.plants.arm import add_arm
 
         return add_arm(builder, scenario.robot.arm, time_step=scenario.run.time_step, payload_mass=scenario.robot.payload_mass,
-                       geometry="visual" if drawn else "none", initial_position=scenario.per_joint("robot.initial_position"))
+                       geometry="visual" if drawn else "none", initial_position=initial_position(scenario))
     from drake_aic.plants.panda import add_panda
 
     return add_panda(
@@ -194,7 +194,7 @@ def add_sensor_faults(builder, observation, scenario: Scenario):
             num_joints=s.num_joints,
             time_step=s.run.time_step,
             num_steps=s.num_steps,
-            initial_observation=np.concatenate([s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")]),
+            initial_observation=np.concatenate([initial_position(s), s.per_joint("robot.initial_velocity")]),
             seed=s.run.seed,
         ),
     )
@@ -226,7 +226,7 @@ def add_active_inference(builder, scenario: Scenario, observation, target, sampl
     if s.aic.blocks == "linear":
         return _add_linear_active_inference(builder, s, observation, target, sample_rejected)
     FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner = aic_block_classes(s)
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
+    q0, v0 = initial_position(s), s.per_joint("robot.initial_velocity")
     mu0 = s.per_joint("aic.initial_mu") if s.aic.initial_mu else q0
     mu_p0 = s.per_joint("aic.initial_mu_prime") if s.aic.initial_mu_prime else v0
     estimator = builder.AddNamedSystem(
@@ -299,7 +299,7 @@ def _add_linear_active_inference(builder, scenario: Scenario, observation, targe
     from drake_aic.aic.fast.linear import ConstantLearner, LinearController, LinearEstimator
 
     s, n = scenario, scenario.num_joints
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
+    q0, v0 = initial_position(s), s.per_joint("robot.initial_velocity")
     mu0 = s.per_joint("aic.initial_mu") if s.aic.initial_mu else q0
     mu_p0 = s.per_joint("aic.initial_mu_prime") if s.aic.initial_mu_prime else v0
     learner = builder.AddNamedSystem("learner", ConstantLearner(
@@ -428,7 +428,7 @@ def _initialize_pid_integral(aic: AicDiagram, context):
         return
     target = aic.system("target")
     mu_d = target.get_output_port().Eval(target.GetMyContextFromRoot(context))
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
+    q0, v0 = initial_position(s), s.per_joint("robot.initial_velocity")
     errors = fe.pid_limit_errors(q0, v0, mu_d)
     precisions = fe.Precisions(o=ki, o_prime=kp, mu=None, mu_prime=None)  # κ_a Σ⁻¹ with κ_a = 1
     first_command = s.per_joint("aic.initial_action") + s.run.time_step * fe.action_rate(errors, precisions, 1.0)

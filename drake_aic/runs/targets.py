@@ -1,5 +1,10 @@
 """Target μ_d(t) for each task: a constant for ``step``, the baseline's
-pick-and-place schedule (Pezzato et al. 2020) for ``pick_and_place``."""
+pick-and-place schedule (Pezzato et al. 2020) for ``pick_and_place``, and where the arm starts.
+
+The schedule is typed scenario data: the goals' order is the baseline's
+(:data:`PICK_AND_PLACE_GOALS`), each held ``task.segment_length`` seconds (the baseline: 6 s),
+and ``task.start`` says where the arm is at t = 0: ``home`` (``robot.initial_position``, the
+shipped home pose) or ``center`` (already at the first goal, Center)."""
 
 import numpy as np
 from pydrake.systems.primitives import ConstantVectorSource, TrajectorySource
@@ -12,8 +17,23 @@ PANDA_GOALS = {
     "right": np.array([0.1509, 0.2359, -0.4589, -2.4479, 0.0600, 2.6241, 0.4504]),
     "release": np.array([0.7426, 0.3365, -0.3944, -2.4355, 0.2647, 2.7464, 0.9016]),
 }
-# (start time in s, goal): Center 0–6 s, Right 6–12, Center 12–18, Release 18–24, Center to 30.
-PICK_AND_PLACE = [(0.0, "center"), (6.0, "right"), (12.0, "center"), (18.0, "release"), (24.0, "center")]
+#: The baseline's goals in order (AICpandapickplace.cpp): Center, Right, Center, Release, Center;
+#: each held ``task.segment_length`` s (the baseline's loop: 6 s, Center to 30 s).
+PICK_AND_PLACE_GOALS = ("center", "right", "center", "release", "center")
+#: Where the arm starts (``task.start``): ``home`` (``robot.initial_position``) or ``center`` (the first goal).
+STARTS = ("home", "center")
+
+
+def pick_and_place(scenario) -> list:
+    """(start time in s, goal name) of each segment of the scenario's pick-and-place."""
+    return [(k * float(scenario.task.segment_length), goal) for k, goal in enumerate(PICK_AND_PLACE_GOALS)]
+
+
+def initial_position(scenario) -> np.ndarray:
+    """q(0) (n): ``robot.initial_position``, or the plant's Center goal with ``task.start: center``."""
+    if scenario.task.start == "center":
+        return np.array(named_goals(scenario)["center"], dtype=float)
+    return scenario.per_joint("robot.initial_position")
 
 
 def named_goals(scenario) -> dict:
@@ -39,8 +59,9 @@ def target_schedule(scenario):
     ``goals`` each named goal in the order of their names, held for an equal share of the duration."""
     goals = named_goals(scenario)
     if scenario.task.kind == "pick_and_place":
-        times = np.array([t for t, _ in PICK_AND_PLACE])
-        values = np.stack([goals[g] for _, g in PICK_AND_PLACE], axis=1)
+        schedule = pick_and_place(scenario)
+        times = np.array([t for t, _ in schedule])
+        values = np.stack([goals[g] for _, g in schedule], axis=1)
         return times, values
     if scenario.task.kind == "goals":
         share = scenario.run.duration / len(goals)

@@ -17,6 +17,8 @@ Subsystem names: ``estimator`` and ``controller`` (the u-AIC's, fast float block
 import numpy as np
 from pydrake.systems.primitives import ConstantVectorSource
 
+from drake_aic.runs.targets import initial_position
+
 
 def uaic_block_classes(scenario):
     """(estimator, controller) classes: the fast float blocks unless ``blocks: reference`` or
@@ -45,7 +47,7 @@ def add_unbiased_aic(builder, scenario, observation, desired_state):
     def per_joint(name):
         return np.broadcast_to(np.asarray(getattr(p, name), float), (n,)).copy()
 
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
+    q0, v0 = initial_position(s), s.per_joint("robot.initial_velocity")
     estimator = builder.AddNamedSystem("estimator", Estimator(
         num_joints=n, time_step=s.run.time_step, initial_belief=np.concatenate([q0, v0]), kappa_mu=per_joint("kappa_mu"),
         sigma_mu_inv=per_joint("sigma_mu_inv"), sigma_mu_prime_inv=per_joint("sigma_mu_prime_inv")))
@@ -68,7 +70,7 @@ def add_mrac(builder, scenario, observation, desired_state):
     s = scenario
     controller = builder.AddNamedSystem("controller", ModelReferenceAdaptiveController(
         num_joints=s.num_joints, time_step=s.run.time_step, params=s.mrac.resolved(),
-        initial_position=s.per_joint("robot.initial_position")))
+        initial_position=initial_position(s)))
     builder.Connect(observation, controller.GetInputPort("estimated_state"))
     builder.Connect(desired_state, controller.GetInputPort("desired_state"))
     return controller

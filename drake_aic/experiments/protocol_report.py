@@ -1,0 +1,317 @@
+"""The facts of ``reproduce protocol`` computed from its table, and its report.
+
+:func:`facts` turns the study's table (one row a run and label, :mod:`protocol`) into
+the numbers the report states; :func:`write_report` writes ``protocol.json`` and the
+report from ``templates/protocol.md``. Nothing here runs a simulation: ``--report-only``
+re-renders from the saved table and ``run.json``.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+
+import numpy as np
+
+from drake_aic.experiments import fidelity
+from drake_aic.experiments.protocol import (
+    CHOSEN, FACTS_JSON, PLAN, RESULTS, RUN_JSON, interval, reading_scores,
+)
+
+UPDATES = ("none", "learned")
+
+
+def _nanmax(values) -> float:
+    finite = [v for v in values if math.isfinite(v)]
+    return float(max(finite)) if finite else math.nan
+
+
+def _name(reading) -> str:
+    L, start = reading
+    return f"{L:g} s a goal from {start}"
+
+
+def _sel(table, **labels):
+    t = table
+    for k, v in labels.items():
+        t = t[t[k].isin(v)] if isinstance(v, (list, tuple)) else t[t[k] == v]
+    return t
+
+
+def _mean_end(cell) -> float:
+    values = json.loads(cell) if isinstance(cell, str) else cell
+    return float(np.mean(values)) if values is not None and not (isinstance(values, float) and math.isnan(values)) \
+        else math.nan
+
+
+def _value(t, metric):
+    """The metric of the single complete run in ``t`` (NaN when none or not complete)."""
+    t = t[t.status == "complete"]
+    return float(t[metric].iloc[0]) if len(t) else math.nan
+
+
+def _cases_run(table):
+    """The cases of Tables I–III that the table has runs of, in the paper's order."""
+    present = set(table.case)
+    return [c for c in fidelity.cases() if c.label in present]
+
+
+def case_tables(table, reading) -> list[dict]:
+    """Tables I–III on one reading (ideal robot, default noise): per case and metric, the
+    mean and 95 % interval over the seeds without and with updates, and the paper's."""
+    L, start = reading
+    rows = []
+    for c in _cases_run(table):
+        row = {"table": c.table, "case": c.label, "paper": list(c.paper)}
+        for metric in ("mae_mu", "mae_q"):
+            for u in UPDATES:
+                t = _sel(table, part=("seeds", "robots"), robot="ideal", segment_length=L, start=start,
+                         case=c.label, updates=u, noise=_noise0(table))
+                t = t.drop_duplicates(subset=["run_id"])
+                values = [float(v) if s == "complete" else math.nan for v, s in zip(t[metric], t.status)]
+                row[f"{metric}_{u}"] = {**interval(values), "failed": int((t.status != "complete").sum())}
+        rows.append(row)
+    return rows
+
+
+def _noise0(table) -> float:
+    return float(table[table.part == "time_base"].noise.iloc[0]) if (table.part == "time_base").any() \
+        else float(table.noise.mode().iloc[0])
+
+
+def controls(table, reading) -> list[dict]:
+    """Per Table I/II case on one reading: without updates, learned, (a) fixed at the
+    learned final values, (b) the time ramp; the learned run's error shares and final precisions."""
+    L, start = reading
+    n0 = _noise0(table)
+    rows = []
+    for c in _cases_run(table):
+        if c.table not in ("I", "II"):
+            continue
+        at = dict(robot="ideal", segment_length=L, start=start, case=c.label, seed=0, noise=n0)
+        if _sel(table, updates="ramp", part="noise", **at).empty:
+            continue
+        learned = _sel(table, updates="learned", part=("time_base", "robots"), **at)
+        ramp = _sel(table, updates="ramp", part="noise", **at)
+        row = {"case": c.label, "table": c.table}
+        for metric in ("mae_mu", "mae_q"):
+            row[metric] = {u: _value(_sel(table, updates=u, part=part, **at), metric)
+                           for u, part in (("none", ("time_base", "robots")), ("learned", ("time_base", "robots")),
+                                           ("fixed", "fixed"), ("ramp", "noise"))}
+        good = learned[learned.status == "complete"]
+        row["sigma_o_inv_end"] = _mean_end(good.sigma_o_inv_end.iloc[0]) if len(good) else math.nan
+        row["sigma_o_prime_inv_end"] = _mean_end(good.sigma_o_prime_inv_end.iloc[0]) if len(good) else math.nan
+        good_ramp = ramp[ramp.status == "complete"]
+        row["ramp_sigma_o_inv_end"] = _mean_end(good_ramp.sigma_o_inv_end.iloc[0]) if len(good_ramp) else math.nan
+        row["error_share_o"] = float(good.error_share_o.iloc[0]) if len(good) else math.nan
+        row["error_share_o_prime"] = float(good.error_share_o_prime.iloc[0]) if len(good) else math.nan
+        m = row[PLAN["match"]["metric"]]
+        row["fixed_vs_learned"] = m["fixed"] / m["learned"] - 1
+        row["ramp_vs_learned"] = m["ramp"] / m["learned"] - 1
+        tol = PLAN["clock_tolerance"]
+        gaps = [abs(g) for g in (row["fixed_vs_learned"], row["ramp_vs_learned"]) if math.isfinite(g)]
+        # A verdict needs a control that ran: "clock" when every control that ran is within tol.
+        row["verdict"] = "not run" if not gaps else ("clock" if max(gaps) <= tol else "not a clock")
+        row["clock"] = row["verdict"] == "clock"
+        rows.append(row)
+    return rows
+
+
+def noise_levels(table, reading) -> list[dict]:
+    """Per sensor-noise level on one reading: per Table I/II case, learned and ramp MAE,
+    the learned final Σ_o⁻¹ (mean over joints) and the error shares."""
+    L, start = reading
+    metric = PLAN["match"]["metric"]
+    out = []
+    for sigma in sorted(set(_sel(table, part="noise").noise)):
+        rows = []
+        for c in _cases_run(table):
+            if c.table not in ("I", "II"):
+                continue
+            at = dict(part="noise", robot="ideal", segment_length=L, start=start, case=c.label, noise=sigma)
+            if _sel(table, **at).empty:
+                continue
+            learned = _sel(table, updates="learned", **at)
+            good = learned[learned.status == "complete"]
+            rows.append({
+                "case": c.label,
+                **{u: _value(_sel(table, updates=u, **at), metric) for u in ("none", "learned", "ramp")},
+                "sigma_o_inv_end": _mean_end(good.sigma_o_inv_end.iloc[0]) if len(good) else math.nan,
+                "error_share_o": float(good.error_share_o.iloc[0]) if len(good) else math.nan,
+                "error_share_o_prime": float(good.error_share_o_prime.iloc[0]) if len(good) else math.nan,
+            })
+        if rows and any(math.isfinite(r["learned"]) for r in rows):
+            out.append({"noise": float(sigma), "rows": rows,
+                        "max_share": _nanmax([max(r["error_share_o"], r["error_share_o_prime"]) for r in rows]),
+                        "max_ramp_gap": _nanmax([abs(r["ramp"] / r["learned"] - 1) for r in rows])})
+    return out
+
+
+def held_out(table, reading) -> list[dict]:
+    """Each split of the plan: the (κ_σ, κ_τ) with the lowest mean MAE on its ``choose``
+    tables, its mean on the ``score`` tables, the chosen-by-``reproduce panda`` pair's and
+    the best pair's there."""
+    L, start = reading
+    metric = PLAN["match"]["metric"]
+    t = _sel(table, part="rates", segment_length=L, start=start)
+    pairs = sorted(set(zip(t.kappa_sigma, t.kappa_tau)))
+    if len(pairs) < 2:
+        return []
+
+    def mean(pair, tables):
+        s = t[(t.kappa_sigma == pair[0]) & (t.kappa_tau == pair[1]) & t.table.isin(tables)]
+        values = [float(v) if st == "complete" else math.inf for v, st in zip(s[metric], s.status)]
+        return float(np.mean(values)) if values else math.nan
+
+    out = []
+    for split in PLAN["rates"]["splits"]:
+        choose = {p: mean(p, split["choose"]) for p in pairs}
+        score = {p: mean(p, split["score"]) for p in pairs}
+        chosen = min(pairs, key=lambda p: (choose[p], p))
+        oracle = min(pairs, key=lambda p: (score[p], p))
+        ks, kt = sorted(set(t.kappa_sigma)), sorted(set(t.kappa_tau))
+        out.append({
+            "choose": split["choose"], "score": split["score"], "chosen": list(chosen),
+            "chosen_choose_mean": choose[chosen], "chosen_score_mean": score[chosen],
+            "default": list(CHOSEN), "default_score_mean": score.get(tuple(CHOSEN), math.nan),
+            "oracle": list(oracle), "oracle_score_mean": score[oracle],
+            "at_edge": bool((len(ks) > 1 and chosen[0] in (ks[0], ks[-1]))
+                            or (len(kt) > 1 and chosen[1] in (kt[0], kt[-1]))),
+            "grid": [{"kappa_sigma": p[0], "kappa_tau": p[1], "choose": choose[p], "score": score[p]} for p in pairs],
+        })
+    return out
+
+
+def robot_tables(table, reading) -> list[dict]:
+    """Tables I–III on each robot of the plan (seed 0): MAE without and with updates."""
+    L, start = reading
+    metric = PLAN["match"]["metric"]
+    out = []
+    for robot in dict.fromkeys(_sel(table, part="robots", segment_length=L, start=start).robot):
+        rows = []
+        for c in _cases_run(table):
+            at = dict(part=("robots", "time_base"), robot=robot, segment_length=L, start=start, case=c.label, seed=0,
+                      noise=_noise0(table))
+            rows.append({"case": c.label, "table": c.table, "paper": list(c.paper),
+                         **{u: _value(_sel(table, updates=u, **at), metric) for u in UPDATES},
+                         **{f"{u}_q": _value(_sel(table, updates=u, **at), "mae_q") for u in UPDATES}})
+        out.append({"robot": robot, "changes": {**PLAN["robots"]}.get(robot, {}), "rows": rows})
+    return out
+
+
+def facts(table, run) -> dict:
+    """Everything the report states, computed from the table and ``run.json``."""
+    baseline, best = tuple(run["baseline"]), tuple(run["best"])
+    readings = [baseline] + ([best] if best != baseline else [])
+    scores = reading_scores(table)
+    scores_q = {(s["segment_length"], s["start"]): s for s in reading_scores(table, "mae_q")}
+    for s in scores:
+        s["score_q"] = scores_q[(s["segment_length"], s["start"])]["score"]
+    names = [_name(r) for r in readings]
+    by_reading = {(s["segment_length"], s["start"]): s for s in scores}
+    best_cells = sorted(by_reading[best]["cells"], key=lambda c: -abs(math.log(c["ratio"]))
+                        if c["ratio"] > 0 and math.isfinite(c["ratio"]) else -math.inf)
+    control_rows = {n: controls(table, r) for n, r in zip(names, readings)}
+    clock = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "clock"]
+    adaptive = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "not a clock"]
+    shares = [max(r["error_share_o"], r["error_share_o_prime"]) for n in names for r in control_rows[n]
+              if r["verdict"] != "not run"]
+    m = run["stability"]["mass_diagonal"]
+    return {
+        "baseline": _name(baseline), "best": _name(best), "same": best == baseline,
+        "scores": sorted(scores, key=lambda s: s["score"]), "baseline_score": by_reading[baseline]["score"],
+        "best_worst": best_cells[:2],
+        "consistent": [_name((s["segment_length"], s["start"])) for s in scores if s["consistent"]],
+        "readings": names,
+        "cases": {n: case_tables(table, r) for n, r in zip(names, readings)},
+        "controls": control_rows, "clock_cases": clock, "adaptive_cases": adaptive,
+        "fixed_ran": any(math.isfinite(r["mae_mu"]["fixed"]) for n in names for r in control_rows[n]),
+        "readings_run": [_name((x["segment_length"], x["start"])) for x in scores],
+        "control_cases": len(clock) + len(adaptive), "max_share": _nanmax(shares),
+        "noise": {n: noise_levels(table, r) for n, r in zip(names, readings)},
+        "held_out": held_out(table, baseline),
+        "robots": {n: robot_tables(table, r) for n, r in zip(names, readings)},
+        "stability": run["stability"], "mass_ratio": [b / a for a, b in zip(m["none"], m["fr3"])],
+        "runs": int(table[table.status != "not_run"].run_id.nunique()),
+        "failed": int(table.drop_duplicates("run_id").status.isin(["diverged", "error"]).sum()),
+        "not_run": int((table.drop_duplicates("run_id").status == "not_run").sum()),
+        "cpu": float(table.drop_duplicates("run_id").wall_time.sum()),
+        "profile": run["profile"], "axes": run["axes"], "workers": run["workers"], "wall": run["wall"],
+    }
+
+
+def write_report(out_dir: str, markdown_path: str) -> None:
+    """``protocol.json`` and the report from the table and ``run.json`` saved in ``out_dir``."""
+    import importlib.metadata
+
+    import pandas as pd
+
+    from drake_aic.experiments.protocol import profile
+    from drake_aic.experiments.report import render
+    from drake_aic.runs.outputs import write_atomic, write_json
+
+    table = pd.read_parquet(os.path.join(out_dir, f"{RESULTS}.parquet"))
+    with open(os.path.join(out_dir, RUN_JSON)) as saved:
+        run = _numbers(json.load(saved))
+    f = facts(table, run)
+    write_json(os.path.join(out_dir, FACTS_JSON), f)
+    rel = os.path.relpath(os.path.abspath(out_dir), os.path.dirname(os.path.abspath(markdown_path)))
+    full = profile(None)
+    cut = {k: {"full": full[k], "run": v} for k, v in run["axes"].items() if v != full[k]}
+    text = render("protocol.md", f=f, plan=PLAN, chosen=CHOSEN, quick=run["profile"] == "quick", cut=cut,
+                  table_path=f"{rel}/{RESULTS}.csv", drake=importlib.metadata.version("drake"))
+    def write(path):
+        with open(path, "w") as out:
+            out.write(text)
+
+    write_atomic(markdown_path, write)
+    results = os.path.join(os.path.dirname(os.path.abspath(markdown_path)), "results.md")
+    if os.path.exists(results) and not run["profile"] == "quick":
+        _update_results(results, render("protocol_results.md", f=f))
+    print(f"wrote {markdown_path} and {out_dir}/ ({f['runs']} runs)")
+
+
+BEGIN, END = "<!-- protocol: begin", "<!-- protocol: end -->"
+
+
+def _numbers(x):
+    """JSON read back: the strict writer's "inf", "-inf", "nan" strings as floats again."""
+    if isinstance(x, dict):
+        return {k: _numbers(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_numbers(v) for v in x]
+    return float(x) if isinstance(x, str) and x in ("inf", "-inf", "nan") else x
+
+
+def refresh_results(results_path: str, protocol_dir: str | None = None) -> None:
+    """Re-renders the protocol block of ``results_path`` (docs/results.md) from the saved
+    ``protocol.json`` of ``protocol_dir`` (default: ``protocol/`` beside it), if there is one."""
+    from drake_aic.experiments.report import render
+
+    folder = protocol_dir or os.path.join(os.path.dirname(os.path.abspath(results_path)), "protocol")
+    path = os.path.join(folder, FACTS_JSON)
+    if os.path.exists(path) and os.path.exists(results_path):
+        with open(path) as saved:
+            f = _numbers(json.load(saved))
+        if f["profile"] != "quick":
+            _update_results(results_path, render("protocol_results.md", f=f))
+
+
+def _update_results(path: str, block: str) -> None:
+    """Puts ``block`` (the baseline's schedule beside the best-matching reading) into
+    ``docs/results.md`` between its markers, or at its end the first time."""
+    from drake_aic.runs.outputs import write_atomic
+
+    with open(path) as f:
+        text = f.read()
+    if BEGIN in text and END in text:
+        text = text[: text.index(BEGIN)] + block.rstrip("\n") + text[text.index(END) + len(END):]
+    else:
+        text = text.rstrip("\n") + "\n\n" + block
+
+    def write(out_path):
+        with open(out_path, "w") as out:
+            out.write(text if text.endswith("\n") else text + "\n")
+
+    write_atomic(path, write)
