@@ -36,6 +36,7 @@ robots:
   ros_gains:
     aic.sigma_o_inv: [1.5, 1.5, 1.5, 1.5, 0.15, 0.075, 0.015]
     aic.sigma_o_prime_inv: [0.5, 0.5, 0.5, 0.5, 0.05, 0.025, 0.005]
+    learning.precision_min: [0.001]   # below joint 7's 0.005, so the learned runs may start there
 
 # Controls for learning (Table I/II cases, both readings): (a) the gains fixed at the
 # learned run's final Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹; (b) the time ramp; (c) sensor noise (rad, rad/s),
