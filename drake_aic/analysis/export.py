@@ -4,7 +4,7 @@ import os
 import re
 import shutil
 
-_ID = re.compile(r"\b(_|s|cluster)(\d+)")
+_ID = re.compile(r"\b(_|s|cluster|clusters)(\d+)")  # clusters: a subdiagram's port groups
 # A Python block's title is its class's full path (drake_aic.aic.fast.blocks.FastEstimator,
 # drake_aic.plants.torque_limiter.TorqueLimiter_[float]): the class name says it.
 _TITLE = re.compile(r"<B>(?:[A-Za-z_][\w]*\.)+([A-Za-z_]\w*?)(?:_\[\w+\])?</B>")
@@ -16,7 +16,7 @@ GRAPHVIZ_HINT = (
 )
 
 
-def diagram_dot(diagram, max_depth: int = 1) -> str:
+def diagram_dot(diagram, max_depth: int = 2) -> str:
     """``GetGraphvizString`` made readable and reproducible: a Python block is titled by
     its class name (not its module path), Drake's per-process system ids are
     renumbered in order of appearance and each run of edge lines (which Drake emits in
@@ -40,7 +40,7 @@ def diagram_dot(diagram, max_depth: int = 1) -> str:
     return "\n".join(out[:-1])
 
 
-def export_diagram(diagram, path: str, max_depth: int = 1) -> list[str]:
+def export_diagram(diagram, path: str, max_depth: int = 2) -> list[str]:
     """Writes ``<stem>.dot`` always and, if ``path`` ends in .svg or .png, the rendering too.
 
     Returns the files written (each atomically: see :mod:`drake_aic.runs.outputs`). If the
