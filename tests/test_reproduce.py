@@ -189,12 +189,12 @@ def test_the_panda_plan_replays_to_the_committed_report(monkeypatch, tmp_path):
     raw["wall"] = recorded["wall_seconds"]
     (tmp_path / "results").mkdir()
     panda_report.write_outputs(raw, str(tmp_path / "results"), str(tmp_path / "results.md"))
-    ours = (tmp_path / "results.md").read_text().splitlines()
+    ours = (tmp_path / "results.md").read_text().rstrip("\n").splitlines()
     committed = (REPO / "docs" / "results.md").read_text()
-    if "<!-- protocol: begin" in committed:  # reproduce protocol's block, not this report's
+    if "<!-- protocol: begin" in committed:  # reproduce protocol's block (its own test: test_protocol.py), not this report's
         begin, end = committed.index("<!-- protocol: begin"), committed.index("<!-- protocol: end -->")
-        committed = committed[:begin].rstrip("\n") + "\n" + committed[end + len("<!-- protocol: end -->"):].lstrip("\n")
-    committed = committed.splitlines()
+        committed = committed[:begin] + committed[end + len("<!-- protocol: end -->"):]
+    committed = committed.rstrip("\n").splitlines()
     assert len(ours) == len(committed)
     differing = [(a, b) for a, b in zip(ours, committed) if a != b]
     # Only the line of run counts and times may differ (the code before the sweep runner
