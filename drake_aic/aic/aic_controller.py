@@ -23,7 +23,7 @@ from pydrake.systems.controllers import InverseDynamics
 from pydrake.systems.framework import Diagram, DiagramBuilder
 from pydrake.systems.primitives import Adder, Demultiplexer
 
-from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, AicParams, LearningParams, per_joint
+from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, PRECISION_UPDATES, AicParams, LearningParams, per_joint
 
 __all__ = ["AicController", "block_classes"]
 
@@ -81,7 +81,9 @@ class AicController(Diagram):
     * ``controller``, the torque a: a ← clip(a − h κ_a (P_o ε_o + P_o' ε_o'), ±action_limit)
       (eq. (8)–(9)), sent at once ("read o_k, update, send a_{k+1}");
     * ``learner``, the hyperparameters: P_o ← P_o − h κ_σ ∂F/∂P_o and β ← β − h κ_τ ∂F/∂β
-      (eq. (11)–(12)), projected onto their bounds, only for what ``learning.learn`` lists.
+      (eq. (11)–(12)), projected onto their bounds, only for what ``learning.learn`` lists
+      (``learning.precision_update: time_ramp``: eq. (11) with ε² = 0, the control that
+      ignores the errors, P(t) ≈ √(P₀² + κ_σ t)).
 
     Inside (the names are those of :meth:`GetSubsystemByName`)::
 
@@ -178,7 +180,8 @@ class AicController(Diagram):
             controller_args.update(sensory_precision=fixed)
         else:
             estimator_args.update(log_det=aic.log_det_terms)
-            learner_args.update(learn=tuple(learning.learn), kappa_sigma=lr("kappa_sigma"), kappa_tau=lr("kappa_tau"))
+            learner_args.update(learn=tuple(learning.learn), kappa_sigma=lr("kappa_sigma"), kappa_tau=lr("kappa_tau"),
+                                precision_update=learning.precision_update)
         estimator = builder.AddNamedSystem("estimator", Estimator(**estimator_args))
         controller = builder.AddNamedSystem("controller", Controller(**controller_args))
         learner = builder.AddNamedSystem("learner", Learner(**learner_args))
@@ -293,6 +296,9 @@ def _check_choices(aic: AicParams, learning: LearningParams, applied_precision_i
         raise ValueError(f"aic.blocks: '{aic.blocks}' is unknown; allowed: {list(BLOCKS)}")
     if aic.action_belief not in ACTION_BELIEFS:
         raise ValueError(f"aic.action_belief: '{aic.action_belief}' is unknown; allowed: {list(ACTION_BELIEFS)}")
+    if learning.precision_update not in PRECISION_UPDATES:
+        raise ValueError(f"learning.precision_update: '{learning.precision_update}' is unknown; "
+                         f"allowed: {list(PRECISION_UPDATES)}")
     if aic.blocks == "linear" and learning.learn:
         raise ValueError(f"aic.blocks: 'linear' is the AIC without learning; needs learning.learn: [], "
                          f"got {list(learning.learn)}")
