@@ -171,6 +171,18 @@ def test_scalar_and_per_joint_lists_accepted():
     assert p.pid_joints.tolist() == [True] + [False] * 6
 
 
+def test_a_scalar_for_the_uaic_and_mrac_gains_is_a_one_element_list():
+    """As for the AIC's gains (and as the error message says: a number or a list of numbers);
+    found when reproduce stability's u-AIC grid passed uaic.kp = 2.5 and was refused."""
+    s = load_scenario("panda", ["controller=uaic", "uaic.kp=2.5"], changes={"uaic.kd": 1.5})
+    assert s.uaic.kp == [2.5] and s.uaic.kd == [1.5]
+    assert s.uaic.resolved().kp == [2.5]  # over the preset franka_dev (one value: every joint)
+    m = load_scenario("panda", ["controller=mrac"], changes={"mrac.alpha1": 0.5})
+    assert m.mrac.alpha1 == [0.5]
+    with pytest.raises(ValueError, match="uaic.kp"):
+        load_scenario("panda", ["controller=uaic", "uaic.kp=[1, 2]"])
+
+
 def test_keyword_changes_and_dict_loading():
     s = load_scenario("msd", changes={"aic.kappa_mu": [3.0], "aic.tau_inv": 2.0})
     assert s.per_joint("aic.kappa_mu").tolist() == [3.0] and s.per_joint("aic.tau_inv").tolist() == [2.0]

@@ -19,7 +19,7 @@ from typing import Any, Mapping
 import numpy as np
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
 
-from drake_aic.config.scenario import GROUPS, MOVED, MOVED_INTO_GROUP, PER_JOINT, PLANTS, Scenario
+from drake_aic.config.scenario import GROUPS, MOVED, MOVED_INTO_GROUP, PLANTS, SCALAR_LISTS, Scenario
 from drake_aic.config.validation import validate
 
 def json_safe(x):
@@ -148,7 +148,7 @@ def scenario_from_dict(data: dict) -> Scenario:
     for key, value in data.items():
         _check_moved(key, value)
     data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
-    for name in PER_JOINT + ("learning.learn",):
+    for name in SCALAR_LISTS + ("learning.learn",):
         group, leaf = name.split(".")
         if isinstance(data.get(group), dict) and data[group].get(leaf) is not None:
             if not isinstance(data[group][leaf], list):

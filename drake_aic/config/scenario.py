@@ -301,10 +301,10 @@ class Scenario:
         return apply(dataclasses.replace(self, **groups) if groups else self, changes or {})
 
 
-def _per_joint_fields() -> tuple:
+def _per_joint_fields(*, presets: bool = False) -> tuple:
     names = []
     for group, schema in GROUPS.items():
-        if group in ("uaic", "mrac"):  # per joint once resolved over their preset (their own checks)
+        if group in ("uaic", "mrac") and not presets:  # per joint once resolved over their preset (their own checks)
             continue
         for f in dataclasses.fields(schema):
             if f.name in ("learn", "injected", "threshold"):
@@ -316,6 +316,9 @@ def _per_joint_fields() -> tuple:
 
 #: The per-joint fields, dotted (``aic.kappa_mu``).
 PER_JOINT = _per_joint_fields()
+#: Every list-of-numbers field where a single number means a one-element list (PER_JOINT and
+#: the u-AIC's and MRAC's gains, which their presets resolve per joint).
+SCALAR_LISTS = _per_joint_fields(presets=True)
 
 
 #: Where every field of the flat scenario of drake-aic ≤ 0.1 went.
