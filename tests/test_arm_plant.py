@@ -8,6 +8,7 @@ Run under tests/conftest.py: DRAKE_ALLOW_NETWORK=none, so nothing may be fetched
 import dataclasses
 import json
 import math
+import xml.etree.ElementTree as ET
 
 import numpy as np
 import pytest
@@ -132,6 +133,36 @@ def test_the_drake_ready_copy_lives_in_the_cache_and_has_only_meshes_drake_takes
     for variant in ("model", "model_visual", "model_ghost"):
         text = (folder / f"{variant}.urdf").read_text()
         assert ".stl" not in text.lower() and ".dae" not in text.lower() and "package://" not in text
+
+
+def test_visual_meshes_are_decimated_to_the_budget_and_collision_meshes_kept():
+    """The qbrobotics 2-DoF arm's visual meshes (up to 44 328 triangles a file) made its replay
+    page 70 MB, which headless Chromium did not draw within 2 × 120 s on a loaded machine; its
+    visual mesh files now have at most VISUAL_TRIANGLE_BUDGET triangles each. The UR10's
+    collision meshes, which contact and the pose checks use, keep every triangle."""
+    import trimesh
+
+    from drake_aic.plants.arm import model_path, package_map
+    from drake_aic.plants.descriptions import VISUAL_TRIANGLE_BUDGET, drake_ready, resolve_uri
+
+    s = load_scenario("twodofs")
+    folder = drake_ready(model_path(s.robot.arm), package_map(s.robot.arm))
+    visuals = sorted((folder / "visual").glob("*.obj"))
+    assert visuals
+    for obj in visuals:
+        faces = sum(line.startswith("f ") for line in obj.read_text().splitlines())
+        assert 0 < faces <= 1.01 * VISUAL_TRIANGLE_BUDGET, (obj.name, faces)  # decimation lands within 1 % of its target
+    u = load_scenario("ur10")
+    model, packages = model_path(u.robot.arm), package_map(u.robot.arm)
+    folder = drake_ready(model, packages)
+    collision = {}  # the model's own collision meshes, by file stem
+    for mesh in ET.parse(model).getroot().iter("mesh"):
+        if mesh.get("filename") and "collision" in mesh.get("filename"):
+            path = resolve_uri(mesh.get("filename"), packages, model.parent, "test")
+            collision.setdefault(path.stem, set()).add(path)
+    for obj in sorted((folder / "collision").glob("*.obj")):
+        (source,) = collision[obj.stem.split("_", 1)[1]]
+        assert len(trimesh.load(obj, force="mesh").faces) == len(trimesh.load(source, force="mesh").faces), obj.name
 
 
 def test_meshcat_draws_any_arm_with_the_belief_and_goal_ghosts():

@@ -5,7 +5,8 @@ or ``.gltf`` files ("MakeConvexHull only applies to .obj, .vtk, and .gltf meshes
 the descriptions shipped by ``example-robot-data`` use ``.stl`` and ``.dae``.
 :func:`drake_ready` resolves every mesh of a model file through its package map,
 converts each mesh Drake cannot use into a Wavefront OBJ with trimesh (pycollada reads
-``.dae``; visual meshes keep their materials), and writes three copies of the model
+``.dae``; visual meshes keep their materials, and a file of more than
+:data:`VISUAL_TRIANGLE_BUDGET` triangles is decimated to about that many, within 1 %), and writes three copies of the model
 into the cache, every mesh pointing at an absolute path:
 
 * ``model.<ext>``: visual and collision geometry (SceneGraph's queries and contact);
@@ -39,7 +40,11 @@ __all__ = ["EXAMPLE_ROBOT_DATA", "drake_ready", "example_robot_data_root", "reso
 EXAMPLE_ROBOT_DATA = "example-robot-data"
 _RELATIVE = Path("cmeel.prefix/share/example-robot-data")
 _DRAKE_MESHES = (".obj", ".vtk", ".gltf")
-_FORMAT = "arm3"  # bump when the conversion's output changes
+_FORMAT = "arm6"  # bump when the conversion's output changes
+#: A visual mesh file with more triangles than this is decimated to it (quadric decimation,
+#: as the Panda's meshes are: drake_aic.plants.meshes), so that a replay page stays small and a
+#: browser draws it; collision meshes are never changed (contact, hulls and pose checks).
+VISUAL_TRIANGLE_BUDGET = 5_000
 
 
 def example_robot_data_root() -> Path | None:
@@ -192,6 +197,13 @@ def _to_obj(source: Path, folder: Path, stem: str, *, with_materials: bool) -> N
     try:
         if with_materials:
             scene = trimesh.load(source, force="scene")
+            total = sum(len(g.faces) for g in scene.geometry.values())
+            if total > VISUAL_TRIANGLE_BUDGET:  # each geometry keeps its share of the budget
+                for geometry in scene.geometry.values():
+                    keep = max(4, len(geometry.faces) * VISUAL_TRIANGLE_BUDGET // total)
+                    if len(geometry.faces) > keep:
+                        lighter = geometry.simplify_quadric_decimation(face_count=keep)
+                        geometry.vertices, geometry.faces = lighter.vertices, lighter.faces
             text, files = export_obj(scene, mtl_name=f"{stem}.mtl", return_texture=True)
             (folder / f"{stem}.obj").write_text(text)
             for name, data in files.items():
