@@ -147,6 +147,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler=N
         table.append(dict(
             name=name, label=label, controller=scenario.controller,
             mae={f"{m:g}": cell(name, f"{m:g} kg") for m in PAYLOADS}, robot=cell(name, ROBOT),
+            robot_limited=cell(name, ROBOT, "effort_limited_steps"),
             growth=cell(name, "3 kg") / cell(name, "0 kg"), robot_ratio=cell(name, ROBOT) / cell(name, "0 kg"),
             overshoot=cell(name, "0 kg", "overshoot_rad"), settling=cell(name, "0 kg", "settling_time"),
             peak_torque=cell(name, "0 kg", "peak_torque"), limited=cell(name, "0 kg", "effort_limited_steps"),
