@@ -94,7 +94,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
     maps["panda_mrac_alpha"] = (mrac, {"mrac.alpha1": MRAC_ALPHA1, "mrac.alpha2": MRAC_ALPHA2})
     for key, value in LEARNING_CASES:
         grid = {"aic.sigma_o_inv": PANDA_SENSORY, "aic.sigma_o_prime_inv": PANDA_SENSORY}
-        maps[f"panda_learning_{key}"] = (st.replace_field(panda, key, value), grid)
+        maps[f"panda_learning_{key.split('.')[-1]}"] = (st.replace_field(panda, key, value), grid)
 
     # The runs with updates whose learned hyperparameters are drawn over the maps.
     learning = panda_experiments.demo_scenario()  # the tuned Panda with the learning rates `reproduce panda` chose
@@ -184,7 +184,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2) -> None:
             _points(ax, [(po[-1], pop[-1])], "s", f"end (t = {t[-1]:.0f} s)")
 
         title = f"Panda, {sm.LABELS[key]} = {value:g}: Σ_o⁻¹ against Σ_o'⁻¹, τ⁻¹ at its start"
-        panels.append((rows[f"panda_learning_{key}"], "aic.sigma_o_inv", "aic.sigma_o_prime_inv", title, draw))
+        panels.append((rows[f"panda_learning_{key.split('.')[-1]}"], "aic.sigma_o_inv", "aic.sigma_o_prime_inv", title, draw))
     _map_figure(panels, os.path.join(out_dir, figures["learning"]), "where the learned precisions take the two runs that diverge without updates")
     figures["uaic_mrac"] = "panda_uaic_mrac.png"
     u, m = uaic.uaic.resolved(), mrac.mrac.resolved()
