@@ -165,6 +165,10 @@ def cmd_diagram(args):
 
     scenario = _scenario(args)
     _as_user_error(check_out_file, args.out)
+    ext = os.path.splitext(args.out)[1].lower()
+    if ext not in (".dot", ".svg", ".png"):
+        raise UserError(f"--out: {excerpt(args.out, 60)} has {'no extension' if not ext else f'the extension {ext!r}, which is not supported'}; "
+                        "allowed: a file ending in .dot, .svg or .png")
     aic = build_diagram(scenario, loggers=False)
     try:
         written = _as_user_error(export_diagram, aic.diagram, args.out, max_depth=args.max_depth)

@@ -48,7 +48,7 @@ def export_diagram(diagram, path: str, max_depth: int = 1) -> list[str]:
     RuntimeError says which package to install.
     """
     stem, ext = os.path.splitext(path)
-    ext = ext.lower() or ".dot"
+    ext = ext.lower()
     if ext not in (".dot", ".svg", ".png"):
         raise ValueError(f"--out: extension '{ext}' is not supported; allowed: .dot, .svg, .png")
     from drake_aic.runs.outputs import write_atomic

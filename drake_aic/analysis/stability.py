@@ -72,6 +72,7 @@ from pydrake.multibody.tree import MultibodyForces
 
 from drake_aic.config import Scenario, validate
 from drake_aic.runs.diagram import AicDiagram, build_diagram
+from drake_aic.runs.status import excerpt
 from drake_aic.runs.targets import named_goals, target_schedule
 
 #: The controllers whose closed loop can be linearized (the MRAC with its adaptation frozen).
@@ -426,34 +427,40 @@ def replace_field(scenario: Scenario, key: str, value) -> Scenario:
 
 
 def parse_grid(items) -> dict:
-    """``["tau_inv=0.5,1,2", "sigma_mu_inv=0.1,0.5"]`` → {"tau_inv": [0.5, 1.0, 2.0], ...}
+    """``["tau_inv=0.5,1,2", "sigma_mu_inv=0.1,0.5"]`` → {"tau_inv": [0.5, 1, 2], ...}
     (the sweep's :func:`~drake_aic.runs.sweep.parse_grid_axis`; a map's values are numbers,
-    ``.inf`` allowed)."""
+    ``.inf`` allowed, each kept as given: an integer stays an integer, as with ``--set``).
+    A value given twice and a ``robot.plant`` axis are refused."""
     from drake_aic.runs.sweep import parse_grid_axis
 
     grid = {}
     for item in items or []:
         key, values = parse_grid_axis(item)
         if not key or not values:
-            raise ValueError(f"--grid: expected key=v1,v2,..., got '{item}'")
+            raise ValueError(f"--grid: expected key=v1,v2,..., got {excerpt(item, 60)}")
         if key in grid:
             raise ValueError(f"--grid: '{key}' is given twice")
+        if key == "robot.plant":
+            raise ValueError("--grid robot.plant: a map linearizes one plant (the scenario's gains, limits and initial "
+                             "state belong to it); allowed: one map per plant, each from its own scenario")
         for value in values:
             if not isinstance(value, (int, float)) or isinstance(value, bool):
-                raise ValueError(f"--grid: {key} value '{value}' is not a number; allowed: numbers (.inf for infinity)")
-        grid[key] = [float(v) for v in values]
+                raise ValueError(f"--grid: {key} value {excerpt(value, 40)} is not a number; allowed: numbers (.inf for infinity)")
+        twice = sorted({float(v) for v in values if sum(float(w) == float(v) for w in values) > 1})
+        if twice:
+            raise ValueError(f"--grid {key}: {excerpt(twice, 40)} given twice (the same point); allowed: distinct values")
+        grid[key] = list(values)
     return grid
 
 
 def grid_points(base: Scenario, grid: dict) -> list[tuple[dict, Scenario]]:
-    """Every combination of the grid's values (the first key varies slowest), validated."""
+    """Every combination of the grid's values (the first key varies slowest), each one
+    change of the scenario like ``--set`` (all of a point's fields at once), validated."""
     keys = list(grid)
     points = []
     for combo in itertools.product(*(grid[k] for k in keys)):
-        s = base
-        for key, value in zip(keys, combo):
-            s = replace_field(s, key, value)
-        points.append((dict(zip(keys, combo)), validate(s)))
+        changes = dict(zip(keys, combo))
+        points.append((changes, base.replace(changes)))
     return points
 
 

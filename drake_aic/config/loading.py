@@ -17,10 +17,13 @@ from importlib import resources
 from typing import Any, Mapping
 
 import numpy as np
+import yaml
 from pydrake.common.yaml import yaml_dump, yaml_dump_typed, yaml_load, yaml_load_typed
 
-from drake_aic.config.scenario import GROUPS, MOVED, MOVED_INTO_GROUP, PER_JOINT, PLANTS, Scenario
+from drake_aic.config.scenario import GROUPS, MOVED, MOVED_INTO_GROUP, PER_JOINT, PLANTS, UNCHECKED, Scenario
+from drake_aic.config.bounded import check_value_text, check_yaml_text, read_config_text, yaml_problem
 from drake_aic.config.validation import validate
+from drake_aic.runs.status import excerpt
 
 def json_safe(x):
     """x with numpy scalars and arrays made Python numbers and lists, and non-finite floats
@@ -65,58 +68,60 @@ def _set_dotted(d: dict, key: str, value):
     d[parts[-1]] = value
 
 
-def _yaml_problem(error) -> str:
-    """PyYAML's problem text and (1-based) line and column, in one line."""
-    problem = getattr(error, "problem", None) or str(error).splitlines()[0]
-    mark = getattr(error, "problem_mark", None)
-    return f"{problem} at line {mark.line + 1}, column {mark.column + 1}" if mark is not None else problem
+_yaml_problem = yaml_problem
 
 
 def read_yaml_file(path: str, what: str) -> dict:
     """The top-level mapping of YAML file ``path``; ValueError naming ``what`` and the file
-    when it is missing, a folder, not YAML (with line and column) or not a mapping."""
+    when it is missing, a folder, not a regular file, too large, not YAML (with line and
+    column), too deeply nested, an alias bomb, has a key twice or a ``_`` root key, or is not
+    a mapping (:mod:`drake_aic.config.bounded`: every bound checked before it is parsed)."""
     import yaml
 
-    if not os.path.exists(path):
-        raise ValueError(f"{what}: '{path}' does not exist; allowed: a YAML file")
-    if os.path.isdir(path):
-        raise ValueError(f"{what}: '{path}' is a folder; allowed: a YAML file")
+    text = read_config_text(path, what)
+    check_yaml_text(text, f"{what}: {excerpt(path)}")
     try:
-        data = yaml_load(filename=path)
-    except yaml.YAMLError as e:
-        raise ValueError(f"{what}: '{path}' is not valid YAML: {_yaml_problem(e)}") from None
-    except (OSError, UnicodeDecodeError) as e:
-        raise ValueError(f"{what}: '{path}' cannot be read ({e}); allowed: a readable YAML file") from None
+        data = yaml_load(data=text)
+    except (yaml.YAMLError, RuntimeError) as e:
+        raise ValueError(f"{what}: {excerpt(path)} is not valid YAML: {_yaml_problem(e)}") from None
     if data is None:
         return {}
     if not isinstance(data, dict):
         raise ValueError(
-            f"{what}: '{path}' holds a YAML {type(data).__name__}, not a mapping; allowed: a mapping of "
+            f"{what}: {excerpt(path)} holds a YAML {type(data).__name__}, not a mapping; allowed: a mapping of "
             "scenario groups (robot, task, aic, learning, gains, sensor, faults, run) and controller"
         )
     return data
 
 
 def parse_overrides(overrides) -> dict:
-    """``["aic.kappa_a=200", "learning.learn=[tau]"]`` → nested dict (values parsed as YAML)."""
+    """``["aic.kappa_a=200", "learning.learn=[tau]"]`` → nested dict (values parsed as YAML,
+    each one line and bounded: :mod:`drake_aic.config.bounded`)."""
     import yaml
+
+    if isinstance(overrides, (str, bytes)):
+        raise ValueError(f"--set: {excerpt(overrides)} is one string; allowed: a list of key=value strings")
 
     out: dict = {}
     for item in overrides or []:
+        if not isinstance(item, str):
+            raise ValueError(f"--set: {excerpt(item)} is not a key=value string")
         key, sep, text = item.partition("=")
         key = key.strip()
         if not sep or not key or any(not part for part in key.split(".")):
-            raise ValueError(f"--set: expected key=value (e.g. aic.kappa_a=200 or robot.msd.mass=2), got '{item}'")
+            raise ValueError(f"--set: expected key=value (e.g. aic.kappa_a=200 or robot.msd.mass=2), got {excerpt(item, 60)}")
+        check_value_text(text, f"--set {excerpt(key, 40)[1:-1]}")
+        check_yaml_text(f"value: {text}", f"--set {key}", root_underscore=False, syntax=False)
         try:
             value = yaml_load(data=f"value: {text}")["value"]
         except yaml.YAMLError as e:
             problem = getattr(e, "problem", None) or "not valid YAML"
             raise ValueError(
-                f"--set {key}: '{text}' is not a valid YAML value ({problem}); allowed: e.g. 3, .inf, [1, 2] or "
+                f"--set {key}: {excerpt(text, 60)} is not a valid YAML value ({problem}); allowed: e.g. 3, .inf, [1, 2] or "
                 "[tau, sensory_precision]"
             ) from None
         except (TypeError, KeyError):
-            raise ValueError(f"--set {key}: '{text}' is not a single YAML value; allowed: e.g. 3, .inf or [1, 2]") from None
+            raise ValueError(f"--set {key}: {excerpt(text, 60)} is not a single YAML value; allowed: e.g. 3, .inf or [1, 2]") from None
         _check_moved(key.split(".")[0], value if "." not in key else {})
         _set_dotted(out, key, value)
     return out
@@ -144,7 +149,7 @@ def _merge(base: dict, extra: dict) -> dict:
 def scenario_from_dict(data: dict) -> Scenario:
     """Typed load through Drake's yaml_load_typed, then :func:`validate`."""
     if not isinstance(data, dict):
-        raise ValueError(f"scenario: {data!r} is not a mapping; allowed: a mapping of scenario groups")
+        raise ValueError(f"scenario: {excerpt(data)} is not a mapping; allowed: a mapping of scenario groups")
     for key, value in data.items():
         _check_moved(key, value)
     data = {k: dict(v) if isinstance(v, dict) else v for k, v in data.items()}
@@ -154,11 +159,60 @@ def scenario_from_dict(data: dict) -> Scenario:
             if not isinstance(data[group][leaf], list):
                 data[group][leaf] = [data[group][leaf]]
     _check_structure(Scenario, data, "")
+    token = UNCHECKED.set(True)
     try:
-        scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(data) if data else "{}")
-    except (RuntimeError, ValueError, TypeError, AssertionError) as e:
-        raise ValueError(_typed_load_error(Scenario, data, e, "")) from None
+        scenario = yaml_load_typed(schema=Scenario, data=yaml_dump(plain(data)) if data else "{}")
+    except (RuntimeError, ValueError, TypeError, AssertionError, yaml.YAMLError) as e:
+        raise ValueError(_typed_load_error(Scenario, plain(data), e, "")) from None
+    finally:
+        UNCHECKED.reset(token)
     return validate(scenario)
+
+
+def plain(x):
+    """``x`` with numpy scalars and arrays (at any depth) made Python numbers and lists."""
+    if isinstance(x, dict):
+        return {k: plain(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [plain(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return plain(x.tolist())
+    if isinstance(x, np.generic):
+        return x.item()
+    return x
+
+
+def _plain_in_place(obj) -> None:
+    for f in dataclasses.fields(obj):
+        value = getattr(obj, f.name)
+        if dataclasses.is_dataclass(value):
+            _plain_in_place(value)
+        elif isinstance(value, list) and value and dataclasses.is_dataclass(value[0]):
+            for item in value:
+                _plain_in_place(item)
+        elif isinstance(value, (np.ndarray, np.generic, list, tuple)):
+            setattr(obj, f.name, plain(value))
+
+
+def check_scenario(scenario, *, in_place: bool = False, quiet: bool = False) -> Scenario:
+    """The one validation for a Scenario built in code (``Scenario(...)``, a changed field,
+    :func:`~drake_aic.runs.diagram.build_diagram`'s argument): it goes through the same
+    typed load and :func:`validate` as a YAML file, and the checked copy is returned
+    (numpy values made Python's; ``in_place``: ``scenario`` itself is made so).
+    ``quiet``: no warnings (they were given when the scenario was loaded)."""
+    from drake_aic.config import validation
+
+    if not isinstance(scenario, Scenario):
+        raise ValueError(f"scenario: {excerpt(scenario)} is a {type(scenario).__name__}, not a Scenario; allowed: a "
+                         "Scenario (e.g. load_scenario('msd')) or a shipped scenario's name")
+    if in_place:
+        _plain_in_place(scenario)
+    token = validation.QUIET.set(True) if quiet else None
+    try:
+        return scenario_from_dict(plain(dataclasses.asdict(scenario)))
+    finally:
+        if token is not None:
+            validation.QUIET.reset(token)
 
 
 def _check_structure(schema, data: dict, prefix: str) -> None:
@@ -166,12 +220,12 @@ def _check_structure(schema, data: dict, prefix: str) -> None:
     fields = {f.name: f for f in dataclasses.fields(schema)}
     for key, value in data.items():
         if key not in fields:
-            raise ValueError(f"{prefix}{key}: unknown field; allowed: one of {sorted(fields)}")
+            raise ValueError(f"{prefix}{excerpt(key, 40)[1:-1] if isinstance(key, str) else excerpt(key, 40)}: unknown field; allowed: one of {sorted(fields)}")
         kind = fields[key].type
         if dataclasses.is_dataclass(kind):
             if not isinstance(value, dict):
                 raise ValueError(
-                    f"{prefix}{key}: {value!r} is not valid; allowed: a mapping with the fields "
+                    f"{prefix}{key}: {excerpt(value)} is not valid; allowed: a mapping with the fields "
                     f"{[f.name for f in dataclasses.fields(kind)]} (e.g. --set {prefix}{key}.{dataclasses.fields(kind)[0].name}=1)"
                 )
             _check_structure(kind, value, f"{prefix}{key}.")
@@ -207,8 +261,9 @@ def _typed_load_error(schema, data: dict, error: Exception, prefix: str) -> str:
         except (RuntimeError, ValueError, TypeError, AssertionError) as e:
             expected = _TYPE_NAMES.get(str(f.type), f"a {getattr(f.type, '__name__', f.type)}") if f else "a known field"
             reason = str(e).splitlines()[0] if str(e) else type(e).__name__
-            return f"{prefix}{key}: {value!r} is not valid ({reason}); allowed: {expected}"
-    return None if prefix else f"scenario: {error}"
+            reason = reason if len(reason) <= 120 else reason[:100] + "..."
+            return f"{prefix}{key}: {excerpt(value)} is not valid ({reason}); allowed: {expected}"
+    return None if prefix else f"scenario: {excerpt(str(error).splitlines()[0] if str(error) else type(error).__name__, 160)}"
 
 
 def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
@@ -216,7 +271,12 @@ def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
     layered over it and loaded again through the typed loader (validated; a scalar for a
     per-joint field is a one-element list)."""
     data = dataclasses.asdict(scenario)
+    if not isinstance(changes, Mapping):
+        raise ValueError(f"changes: {excerpt(changes)} is not a mapping; allowed: dotted fields → values, e.g. "
+                         "{'run.duration': 3.0}")
     for key, value in changes.items():
+        if not isinstance(key, str) or not key:
+            raise ValueError(f"changes: the key {excerpt(key)} is not a dotted field name; allowed: e.g. 'aic.kappa_mu'")
         parts = key.split(".")
         if len(parts) == 1 or parts[0] not in GROUPS:
             _check_moved(parts[0], {} if len(parts) > 1 else value)
@@ -227,7 +287,7 @@ def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
             target = target[part]
         if parts[-1] not in target:
             raise ValueError(f"{key}: unknown field; allowed: one of {sorted(target)}")
-        target[parts[-1]] = value.tolist() if isinstance(value, np.ndarray) else value
+        target[parts[-1]] = plain(value)
     return scenario_from_dict(data)
 
 
@@ -239,6 +299,14 @@ def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None
 
     A shipped scenario's ``robot.plant`` cannot be changed (its gains, limits and initial
     state belong to that plant): start from the other shipped scenario instead."""
+    if isinstance(name_or_path, os.PathLike):
+        name_or_path = os.fspath(name_or_path)
+    if isinstance(name_or_path, bool) or not isinstance(name_or_path, str) or not name_or_path:
+        raise ValueError(f"scenario: {excerpt(name_or_path)} is not a name or a path; allowed: a shipped scenario "
+                         f"({', '.join(shipped_scenarios())}) or a YAML file's path")
+    if overrides is not None and (isinstance(overrides, (str, bytes)) or not all(isinstance(o, str) for o in overrides)):
+        raise ValueError(f"overrides: {excerpt(overrides)} is not a list of 'key=value' strings; allowed: e.g. "
+                         "['aic.kappa_mu=10']")
     shipped = name_or_path in shipped_scenarios()
     path = scenario_path(name_or_path) if shipped else name_or_path
     data = read_yaml_file(path, "scenario")

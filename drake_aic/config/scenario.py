@@ -13,6 +13,7 @@ joint (times I), n elements give one value per joint (:meth:`Scenario.per_joint`
 YAML a plain scalar is accepted for a list field and read as a one-element list.
 """
 
+import contextvars
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -188,6 +189,9 @@ class RunConfig:
     seed: int = 0
 
 
+#: True while the typed loader builds a Scenario field by field (it is checked once whole).
+UNCHECKED = contextvars.ContextVar("drake_aic_scenario_unchecked", default=False)
+
 #: The groups of a Scenario, by field name.
 GROUPS = {
     "robot": RobotConfig,
@@ -228,6 +232,15 @@ class Scenario:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
     run: RunConfig = field(default_factory=RunConfig)
+
+    def __post_init__(self):
+        # Scenario(...) and dataclasses.replace go through the one validation (numpy values
+        # become Python numbers and lists); the typed loader's own construction is checked
+        # once it is whole (drake_aic.config.loading.scenario_from_dict).
+        if not UNCHECKED.get():
+            from drake_aic.config.loading import check_scenario
+
+            check_scenario(self, in_place=True)
 
     # ------------------------------------------------------------------
     @property
@@ -292,7 +305,13 @@ class Scenario:
         (``aic=AicParams(...)``) applied, loaded again through the typed loader."""
         from drake_aic.config.loading import apply
 
-        return apply(dataclasses.replace(self, **groups) if groups else self, changes or {})
+        if groups:
+            token = UNCHECKED.set(True)
+            try:
+                base = dataclasses.replace(self, **groups)
+            finally:
+                UNCHECKED.reset(token)
+        return apply(base if groups else self, changes or {})
 
 
 def _per_joint_fields() -> tuple:

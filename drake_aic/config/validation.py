@@ -7,6 +7,7 @@ quantity is not learned, a learning rate without learning) give a
 :class:`ScenarioWarning`. docs/reference.md lists every such case.
 """
 
+import contextvars
 import math
 import warnings
 
@@ -14,6 +15,7 @@ import numpy as np
 
 from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, LEARNABLE
 from drake_aic.config.scenario import CONTROLLERS, EFFECT_FIELDS, MOVED, PER_JOINT, PLANTS, TASKS, Scenario
+from drake_aic.runs.status import excerpt
 from drake_aic.plants.franka_effects import FRICTIONS, LIBFRANKA_MAX_CUTOFF_HZ, REFLECTED_INERTIAS, ROBOTS
 
 FAULT_KINDS = ("nan", "dropout", "stuck", "outlier", "bias", "drift", "noise_burst")
@@ -47,7 +49,7 @@ _MAY_BE_EMPTY = ("aic.initial_mu", "aic.initial_mu_prime", "gains.kp", "gains.ki
 def _check(name, values, ok, allowed):
     values = np.atleast_1d(np.asarray(values, dtype=float))
     if np.any(np.isnan(values)) or not np.all(ok(values)):
-        raise ValueError(f"{_D(name)}: {values.tolist()} is out of range; allowed: {allowed}")
+        raise ValueError(f"{_D(name)}: {excerpt(values.tolist())} is out of range; allowed: {allowed}")
 
 
 def validate(s: Scenario) -> Scenario:
@@ -276,6 +278,15 @@ def _check_contradictions(s: Scenario) -> None:
             )
         if what not in s.learning.learn and np.any(rates > 0):
             _warn(f"{_D(rate)}: {rates.tolist()} has no effect: {what} is not in learning.learn ({s.learning.learn})")
+    if s.controller not in ("aic",):
+        limit = s.per_joint("aic.action_limit")
+        enforced = s.robot.plant == "panda" and np.array_equal(limit, _panda_effort_limits())
+        if np.any(np.isfinite(limit)) and not enforced:
+            _warn(f"aic.action_limit: {excerpt(s.aic.action_limit)} has no effect: controller '{s.controller}' does not "
+                  "clip to it (only controller: aic does; the torque may exceed it)")
+    if not s.run.close_loop and s.controller in ("pid", "pd", "inverse_dynamics", "mrac"):
+        raise ValueError(f"run.close_loop: false (estimation only, zero torque) with controller '{s.controller}', which "
+                         "estimates nothing; allowed: close_loop false only with controller: aic or uaic (or none)")
     if s.learning.learn and s.controller != "aic":
         _warn(f"learning.learn: {s.learning.learn} has no effect: controller '{s.controller}' has no learner (only controller: aic)")
     # A bound warns only when it was changed from its default: a user who sets only
@@ -301,6 +312,24 @@ def _check_contradictions(s: Scenario) -> None:
                 )
 
 
+def _validate_fault_overlaps(s: Scenario) -> None:
+    """Two faults on one joint's channel at once are refused: their order would decide the
+    reading (a stuck fault after a NaN one hid it)."""
+    spans = {}
+    for i, f in enumerate(s.faults.injected):
+        if f.channel not in FAULT_CHANNELS:
+            continue
+        end = f.start + f.duration
+        for j in f.joints:
+            for k, (start, stop) in spans.get((f.channel, j), []):
+                if f.start < stop - 1e-12 and start < end - 1e-12:
+                    raise ValueError(
+                        f"faults.injected[{i}]: overlaps faults.injected[{k}] on joint {j}'s {f.channel} channel "
+                        f"({f.start:g} s to {end:g} s against {start:g} s to {stop:g} s); allowed: one fault per joint and "
+                        "channel at a time (end one before the next starts)")
+            spans.setdefault((f.channel, j), []).append((i, (f.start, end)))
+
+
 def _at_default(s: Scenario, name: str) -> bool:
     """Whether the per-joint learning bound ``name`` holds its default on every joint."""
     from drake_aic.aic.params import LearningParams
@@ -309,8 +338,19 @@ def _at_default(s: Scenario, name: str) -> bool:
     return bool(np.array_equal(s.per_joint(f"learning.{name}"), default))
 
 
+#: True while a scenario that was already loaded (and warned about) is checked again.
+QUIET = contextvars.ContextVar("drake_aic_validation_quiet", default=False)
+
+
+def _panda_effort_limits():
+    from drake_aic.plants.panda import PANDA_EFFORT_LIMITS
+
+    return PANDA_EFFORT_LIMITS
+
+
 def _warn(message: str) -> None:
-    warnings.warn(message, ScenarioWarning, stacklevel=4)
+    if not QUIET.get():
+        warnings.warn(message, ScenarioWarning, stacklevel=4)
 
 
 def _validate_faults(s: Scenario) -> None:
@@ -323,12 +363,36 @@ def _validate_faults(s: Scenario) -> None:
             f"estimator's prediction errors); allowed with controller: {s.controller}: none"
         )
     finite = np.isfinite
-    _check("fault_window", s.faults.window, lambda v: finite(v) & (v >= s.run.time_step), f"time_step ({s.run.time_step}) <= fault_window < inf s")
     if len(s.faults.threshold) != 2:
         raise ValueError(f"faults.threshold: expected 2 values [position, velocity], got {len(s.faults.threshold)}")
     _check("fault_threshold", s.faults.threshold, lambda v: finite(v) & (v > 0), "0 < threshold < inf, [position, velocity]")
     _check("fault_arm_time", s.faults.arm_time, lambda v: finite(v) & (v >= 0), "0 <= fault_arm_time < inf s")
     _check("safe_stop_damping", s.faults.safe_stop_damping, lambda v: finite(v) & (v >= 0), "0 <= damping < inf")
+    _check("fault_window", s.faults.window, lambda v: finite(v) & (v > 0), "0 < fault_window < inf s")
+    from drake_aic.config.scenario import FaultsConfig
+
+    default = FaultsConfig()
+    monitored = s.has_fault_layer and s.controller in ("aic", "uaic")
+    if not monitored:
+        unused = [name for name in ("window", "threshold", "arm_time") if getattr(s.faults, name) != getattr(default, name)]
+        if s.faults.response != "safe_stop" and s.faults.safe_stop_damping != default.safe_stop_damping:
+            unused.append("safe_stop_damping")
+        if unused:
+            why = ("there is no fault monitor (faults.injected empty, faults.response: none, faults.monitor: false)"
+                   if not s.has_fault_layer else f"controller '{s.controller}' has no fault monitor (aic and uaic do)")
+            _warn(f"faults.{unused[0]}: set, but has no effect: {why}")
+    else:
+        _check("fault_window", s.faults.window, lambda v: v >= s.run.time_step,
+               f"time_step ({s.run.time_step}) <= fault_window < inf s")
+        if s.faults.arm_time >= s.run.duration:
+            raise ValueError(f"faults.arm_time: {s.faults.arm_time:g} s is not before the run's end (run.duration "
+                             f"{s.run.duration:g} s): the monitor would never flag; allowed: 0 <= arm_time < duration")
+        if s.faults.response == "none" and s.faults.safe_stop_damping != default.safe_stop_damping:
+            _warn("faults.safe_stop_damping: set, but has no effect: faults.response is 'none' (only safe_stop holds the arm)")
+    if s.faults.response == "safe_stop" and not s.run.close_loop:
+        raise ValueError("faults.response: 'safe_stop' holds the arm through the torque, and run.close_loop: false "
+                         "applies no torque; allowed with close_loop false: none or exclude")
+    _validate_fault_overlaps(s)
     n = s.num_joints
     for i, f in enumerate(s.faults.injected):
         name = f"faults.injected[{i}]"

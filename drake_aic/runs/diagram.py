@@ -460,8 +460,14 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
             (:func:`drake_aic.viewer.scene.add_visualization`); None (the default) adds no
             viewer and no drawing systems.
         viewer: a :class:`drake_aic.viewer.scene.ViewerConfig` (default: its defaults).
+
+    ``scenario`` may also be a shipped scenario's name or a YAML file. Either way it goes
+    through the one validation first (:func:`drake_aic.config.loading.check_scenario`), so
+    a Scenario built or changed in code reaches Drake only when it is valid.
     """
-    s = scenario
+    from drake_aic.config.loading import check_scenario, load_scenario
+
+    s = load_scenario(scenario) if isinstance(scenario, str) else check_scenario(scenario, quiet=True)
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s, drawn=meshcat is not None)
     sensed = add_sensor(builder, plant_ports.state, s)

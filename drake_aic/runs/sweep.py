@@ -67,16 +67,23 @@ class Point:
 def parse_grid_axis(text: str):
     """``key=v1,v2,...`` (a command line's ``--grid``) → (key, [typed values]); the values are
     read once, as a YAML flow list (``.inf``, names and lists allowed)."""
+    import yaml
     from pydrake.common.yaml import yaml_load
 
-    if "=" not in text:
-        raise ValueError(f"--grid: expected key=v1,v2,..., got '{text}'")
+    from drake_aic.config.bounded import check_value_text, check_yaml_text, yaml_problem
+
+    if not isinstance(text, str) or "=" not in text:
+        raise ValueError(f"--grid: expected key=v1,v2,..., got {excerpt(text, 60)}")
     key, values = text.split("=", 1)
+    key = key.strip()
+    check_value_text(values, f"--grid {excerpt(key, 40)[1:-1]}")
+    check_yaml_text(f"value: [{values}]", f"--grid {excerpt(key, 40)[1:-1]}", root_underscore=False, syntax=False)
     try:
         parsed = yaml_load(data=f"value: [{values}]")["value"]
-    except RuntimeError as e:
-        raise ValueError(f"--grid {key}: '{values}' is not a comma-separated list of values ({e})") from None
-    return key.strip(), parsed
+    except (RuntimeError, yaml.YAMLError) as e:
+        raise ValueError(f"--grid {key}: {excerpt(values, 60)} is not a comma-separated list of values "
+                         f"({yaml_problem(e)})") from None
+    return key, parsed
 
 
 MAX_RUNS = 10_000  # runs a plan may have unless max_runs says more (--max-runs)
