@@ -129,6 +129,7 @@ def test_monitor_flags_a_large_residual_and_gates_its_precision():
     monitor.GetInputPort("sensory_precision").FixValue(context, [2.0, 0.5])
     monitor.GetInputPort("sample_rejected").FixValue(context, [0.0, 0.0])
     monitor.GetInputPort("prediction_errors").FixValue(context, [0.2, 0.01, 0.0, 0.0])
+    monitor.GetInputPort("observation").FixValue(context, [0.0, 0.0])
     r = 0.0
     for k in range(5):
         context.SetTime(k * H)
@@ -153,7 +154,61 @@ def test_fault_summary_counts_delay_and_false_alarms():
     health[1, 8:] = 0  # no fault on channel 1: a false alarm
     s = fault_summary(t, active, health)
     assert s["detected"] == 1 and s["missed"] == 0 and s["false_alarms"] == 1
-    assert s["detection_delay_max"] == pytest.approx(0.2)
+    assert s["detection_delay_max"] == pytest.approx(0.2) and s["detection_grace"] == pytest.approx(0.1)
+
+
+@pytest.mark.parametrize("first_flag, detected, late, false", [
+    (5, 1, 0, 0),  # inside the window
+    (6, 1, 0, 0),  # the one sample of grace: the flag decided at the window's last step
+    (7, 0, 1, 0),  # after the grace, within the late window: missed, a late flag
+    (9, 0, 0, 1),  # after the late window: missed, and a false alarm
+])
+def test_a_fault_counts_as_detected_only_if_flagged_while_active(first_flag, detected, late, false):
+    """A stuck or drifting reading flagged only when it ends is missed, not detected."""
+    t = np.arange(12) * 0.1
+    active = np.zeros((2, 12))
+    active[0, 3:6] = 1
+    health = np.ones((2, 12))
+    health[0, first_flag:] = 0
+    s = fault_summary(t, active, health, late=0.15)
+    assert (s["detected"], s["missed"], s["late_flags"], s["false_alarms"]) == (detected, 1 - detected, late, false)
+    assert s["by_channel"]["position"] == {"windows": 1, "detected": detected}
+
+
+def test_a_kinematic_alarm_on_the_other_channel_of_a_faulty_joint_is_no_false_alarm():
+    t = np.arange(10) * 0.1
+    active = np.zeros((2, 10))
+    active[0, 3:6] = 1
+    health = np.ones((2, 10))
+    health[:, 4:7] = 0  # both channels of the joint flagged while its position is faulty
+    s = fault_summary(t, active, health)
+    assert s["detected"] == 1 and s["false_alarms"] == 0
+
+
+def test_the_kinematic_residual_is_position_against_integrated_velocity():
+    n, steps, window = 1, 5, 0.005
+    monitor = FaultMonitor(n, H, window=0.05, threshold=[0.01, 0.05], kinematic_window=window, kinematic_threshold=1e-3)
+    context = monitor.CreateDefaultContext()
+    for name, value in (("sensory_precision", [1.0, 1.0]), ("sample_rejected", [0.0, 0.0]),
+                        ("prediction_errors", np.zeros(4))):
+        monitor.GetInputPort(name).FixValue(context, value)
+    rng = np.random.default_rng(0)
+    v = rng.normal(size=20)
+    q = np.concatenate([[0.0], np.cumsum(H * v[1:])])  # q_k = q_{k-1} + h v_k, as the plants step
+    q[12:] += 0.01  # then the position reading jumps: o no longer integrates o'
+    for k in range(20):
+        context.SetTime(k * H)
+        monitor.GetInputPort("observation").FixValue(context, [q[k], v[k]])
+        context.SetDiscreteState(monitor.EvalUniquePeriodicDiscreteUpdate(context))
+        d = monitor.GetOutputPort("kinematic_residuals").Eval(context)[0]
+        if steps <= k < 12:
+            assert d == pytest.approx(q[k] - q[k - steps] - H * v[k - steps + 1:k + 1].sum(), abs=1e-15)
+            assert abs(d) < 1e-15
+        elif 12 <= k < 12 + steps:
+            assert d == pytest.approx(0.01, rel=1e-9)
+    assert monitor.GetOutputPort("kinematic_alarm").Eval(context)[0] == 0.0  # cleared once the window passed
+    assert monitor.GetOutputPort("detections").Eval(context).tolist() == [1.0, 1.0]  # both channels, once
+    assert monitor.GetOutputPort("channel_health").Eval(context).tolist() == [1.0, 1.0]  # F saw nothing
 
 
 # --- closed loop on the msd ------------------------------------------------
@@ -194,10 +249,13 @@ def test_exclude_takes_the_flagged_channel_out_of_the_action_law():
     # The estimator and the controller read the gated precision: excluded exactly where flagged.
     applied = d["applied_precision"]
     np.testing.assert_array_equal(applied[0], np.where(flagged, EXCLUDED_PRECISION, d["sensory_precision"][0]))
-    np.testing.assert_array_equal(applied[1], d["sensory_precision"][1])
+    # The velocity channel is excluded only while the kinematic alarm (which flags both channels) is up.
+    alarm = d["kinematic_alarm"][0] > 0.5
+    assert alarm.any() and alarm.sum() < 300
+    np.testing.assert_array_equal(applied[1], np.where(alarm, EXCLUDED_PRECISION, d["sensory_precision"][1]))
     # Action law a_{k+1} = a_k − h κ_a (P_o ε_o + P_o' ε_o'): on flagged steps the position term is gone.
     s = run.scenario
-    k = np.flatnonzero(flagged)[1:50]
+    k = np.flatnonzero(flagged & ~alarm)[1:50]
     eps_o, eps_v = d["prediction_errors"][0, k], d["prediction_errors"][1, k]
     rate = (d["actuation"][0, k] - d["actuation"][0, k - 1]) / s.run.time_step
     expected = -s.aic.kappa_a[0] * (EXCLUDED_PRECISION * eps_o + applied[1, k] * eps_v)
@@ -207,12 +265,17 @@ def test_exclude_takes_the_flagged_channel_out_of_the_action_law():
 STUCK_WHILE_MOVING = "faults.injected=[{kind: stuck, channel: position, joints: [1], start: 1.5}]"
 
 
-def test_a_stuck_position_sensor_that_the_belief_explains_goes_undetected():
-    """What F's residuals cannot see (docs/faults.md): the belief follows the frozen reading,
-    the velocity channel agrees with the belief, and the mass runs away unflagged."""
+def test_a_stuck_position_sensor_that_the_belief_explains_is_caught_by_the_kinematic_residual():
+    """What F's residuals cannot see (docs/faults.md): the belief follows the frozen reading
+    and every prediction error stays small; o no longer integrates o', and the kinematic
+    residual flags the joint within a window."""
     run = _msd(STUCK_WHILE_MOVING)
-    assert run.summary["faults"]["missed"] == 1
-    assert run.data["q"][0, -1] > 1.5  # past the 1 m target and still going
+    f = run.summary["faults"]
+    assert f["detected"] == 1 and f["missed"] == 0 and f["false_alarms"] == 0
+    assert 0 < f["detection_delay_max"] < 0.2
+    d = run.data
+    assert not (d["channel_health"][0] < 0.5).any()  # F's own residual never flags it
+    assert (d["kinematic_alarm"][0] > 0.5).any() and f["kinematic_alarms"] >= 1
 
 
 def test_safe_stop_holds_the_mass_and_ends_the_run():
@@ -267,17 +330,57 @@ def test_fault_response_needs_the_aic():
 
 
 def test_the_fault_study_builds_every_case_of_both_plants():
-    """``reproduce faults`` plans 90 runs a plant: every kind with every response for the AIC
-    and the u-AIC, the Drake baseline, and the fault-free seeds of both; each case is a valid
-    typed scenario."""
+    """``reproduce faults`` plans, per plant, every kind on each channel with every response
+    for the AIC and the u-AIC and the Drake baseline, and the fault-free seeds of both;
+    each case is a valid typed scenario."""
     from drake_aic.experiments import faults as study
 
     for plant, baseline in (("msd", "pd"), ("panda", "pid")):
         cases = dict(study.cases(plant))
-        # the AIC and the u-AIC each with every response, the Drake baseline, both over the seeds
-        assert len(cases) == 3 + len(study.FAULT_KINDS) * (2 * len(study.RESPONSES) + 1) + 2 * (len(study.SEEDS) - 1)
+        every = len(study.every_sensor_cases(plant)) if hasattr(study, "every_sensor_cases") else 0
+        per_channel = len(study.FAULT_KINDS) * (2 * len(study.RESPONSES) + 1)
+        assert len(cases) == 3 + len(study.FAULT_CHANNELS) * per_channel + 2 * (len(study.SEEDS) - 1) + every
         assert cases["nominal pid"].controller == baseline and cases["nominal aic"].faults.monitor
         assert cases["nominal uaic"].controller == "uaic" and cases["nominal uaic"].faults.monitor
-        assert cases["stuck uaic exclude"].faults.response == "exclude" and cases["uaic seed 3"].run.seed == 3
+        assert cases["position stuck uaic exclude"].faults.response == "exclude" and cases["uaic seed 3"].run.seed == 3
         assert {s.run.duration for s in cases.values()} == {study.PLANTS[plant]["duration"]}
-        assert cases["bias exclude"].faults.injected[0].kind == "bias" and cases["bias exclude"].faults.response == "exclude"
+        for channel in study.FAULT_CHANNELS:
+            fault = cases[f"{channel} bias exclude"].faults.injected[0]
+            assert (fault.kind, fault.channel) == ("bias", channel)
+            assert cases[f"{channel} bias exclude"].faults.response == "exclude"
+            assert cases[f"{channel} bias uaic none"].controller == "uaic"
+
+
+def test_overlapping_faults_on_one_channel_are_found():
+    """A stuck listed after a NaN on the same entry would hide it (list order)."""
+    from drake_aic.faults.sensor_faults import overlapping_faults
+
+    nan = SensorFault("nan", "position", [1, 2], 0.002, 0.005, 0.0)
+    stuck = SensorFault("stuck", "position", [2], 0.004, 0.005, 0.0)
+    later = SensorFault("bias", "position", [2], 0.007, 0.002, 0.1)
+    other = SensorFault("stuck", "velocity", [2], 0.004, 0.005, 0.0)
+    assert overlapping_faults([nan, stuck], H) == (0, 1, 2, "position", 0.004, 0.007)
+    assert overlapping_faults([nan, later, other], H) is None
+
+
+def test_belief_limit_stop_ends_a_run_whose_belief_leaves_the_joint_limits():
+    """faults.belief_limit_stop with response none: a 4 rad bias on joint 1 drags μ past the
+    Panda's 2.897 rad limit; the run ends fault_stopped there, and runs on without the option."""
+    from drake_aic.plants.panda import make_panda_plant
+
+    fault = "faults.injected=[{kind: bias, joints: [1], start: 1, magnitude: 4.0}]"
+    run = simulate(load_scenario("panda", ["run.duration=1.5", fault, "faults.belief_limit_stop=true"]))
+    assert run.summary["status"] == "fault_stopped" and "joint 1" in run.summary["message"]
+    upper = make_panda_plant(time_step=1e-3, geometry="none").GetPositionUpperLimits()[0]
+    mu = run.data["belief"][0]
+    assert mu[-1] > upper and np.all(mu[:-1] <= upper)  # stopped at the first step outside
+    assert simulate(load_scenario("panda", ["run.duration=1.5", fault])).summary["status"] == "complete"
+
+
+@pytest.mark.parametrize("overrides, word", [
+    (["faults.belief_limit_stop=true"], "no joint limits"),  # the msd
+    (["faults.belief_limit_stop=true", "controller=pid"], "needs a belief"),
+])
+def test_belief_limit_stop_is_refused_where_it_could_never_stop(overrides, word):
+    with pytest.raises(ValueError, match=word):
+        load_scenario("msd", overrides)

@@ -156,6 +156,10 @@ class FaultsConfig:
         threshold: the residual thresholds [position, velocity].
         arm_time: s before the monitor may flag (the initial belief's transient).
         safe_stop_damping: N·s/m or N·m·s/rad, joint damping while held.
+        belief_limit_stop: end the run as ``fault_stopped`` when the belief μ of a joint
+            leaves the plant's joint limits (whatever the response: with ``none`` a fault
+            that drags the belief away still stops the run). controller: aic or uaic, on a
+            plant with joint limits (panda, arm).
     """
 
     injected: List[SensorFault] = field(default_factory=list)
@@ -165,6 +169,7 @@ class FaultsConfig:
     threshold: List[float] = _list(0.01, 0.05)
     arm_time: float = 1.0
     safe_stop_damping: List[float] = _list(5.0)
+    belief_limit_stop: bool = False
 
 
 @dataclass

@@ -315,19 +315,14 @@ def _check_contradictions(s: Scenario) -> None:
 def _validate_fault_overlaps(s: Scenario) -> None:
     """Two faults on one joint's channel at once are refused: their order would decide the
     reading (a stuck fault after a NaN one hid it)."""
-    spans = {}
-    for i, f in enumerate(s.faults.injected):
-        if f.channel not in FAULT_CHANNELS:
-            continue
-        end = f.start + f.duration
-        for j in f.joints:
-            for k, (start, stop) in spans.get((f.channel, j), []):
-                if f.start < stop - 1e-12 and start < end - 1e-12:
-                    raise ValueError(
-                        f"faults.injected[{i}]: overlaps faults.injected[{k}] on joint {j}'s {f.channel} channel "
-                        f"({f.start:g} s to {end:g} s against {start:g} s to {stop:g} s); allowed: one fault per joint and "
-                        "channel at a time (end one before the next starts)")
-            spans.setdefault((f.channel, j), []).append((i, (f.start, end)))
+    from drake_aic.faults.sensor_faults import overlapping_faults
+
+    pair = overlapping_faults(s.faults.injected, s.run.time_step)
+    if pair is not None:
+        i, j, joint, channel, start, end = pair
+        raise ValueError(
+            f"faults.injected[{j}]: overlaps faults.injected[{i}] on joint {joint}'s {channel} channel from {start:g} s "
+            f"to {end:g} s; allowed: one fault per joint and channel at a time (end one before the next starts)")
 
 
 def _at_default(s: Scenario, name: str) -> bool:
@@ -393,6 +388,13 @@ def _validate_faults(s: Scenario) -> None:
         raise ValueError("faults.response: 'safe_stop' holds the arm through the torque, and run.close_loop: false "
                          "applies no torque; allowed with close_loop false: none or exclude")
     _validate_fault_overlaps(s)
+    if s.faults.belief_limit_stop:
+        if s.controller not in ("aic", "uaic"):
+            raise ValueError(f"faults.belief_limit_stop: needs a belief (controller: aic or uaic), got controller "
+                             f"'{s.controller}'; allowed: false")
+        if s.robot.plant == "msd":
+            raise ValueError("faults.belief_limit_stop: the msd has no joint limits, so it would never stop; allowed: "
+                             "false, or robot.plant: panda or arm")
     n = s.num_joints
     for i, f in enumerate(s.faults.injected):
         name = f"faults.injected[{i}]"

@@ -24,7 +24,9 @@ class SafeHold(LeafSystem):
 
     Ports (n joints): ``command`` = the controller's torque (n), ``observation`` =
     [o; o'] as the blocks receive it (2n), ``stop_requested`` (1) and
-    ``sensor_health`` (2n) from the FaultMonitor. ``actuation`` = ``command`` while
+    ``sensor_health`` (2n) from the FaultMonitor (its ``channel_health``: a channel's own
+    evidence, F's residual or a rejected sample, not the kinematic alarm, which flags both
+    channels of a joint without knowing which one lies). ``actuation`` = ``command`` while
     ``stop_requested`` is 0, else joint damping τ = −D o' on the joints whose
     velocity channel is healthy and 0 on the others (a flagged velocity reading is
     not trusted). On the Panda the gravity compensation is added after this block
@@ -73,5 +75,30 @@ def safe_stop_check(monitor, hold: float = SAFE_STOP_HOLD):
                 f"from t = {stopped_at[0]:.3f} s, run ended {hold:g} s later",
             )
         return None
+
+    return check
+
+
+def belief_limit_check(belief, num_joints: int, lower, upper):
+    """A stop check for ``AicDiagram.stop_checks`` (``faults.belief_limit_stop``): status
+    ``fault_stopped`` at the first step where the belief μ (the first n entries of the
+    output port ``belief``) of a joint is outside [``lower``, ``upper``], the plant's joint
+    limits. A belief that leaves the robot's range is no state of the robot: whatever
+    dragged it there (a faulty reading the monitor did not flag), the run stops."""
+    n = int(num_joints)
+    lower, upper = np.asarray(lower, float)[:n], np.asarray(upper, float)[:n]
+    system = belief.get_system()
+
+    def check(root_context):
+        mu = belief.Eval(system.GetMyContextFromRoot(root_context))[:n]
+        outside = np.flatnonzero(~((mu >= lower) & (mu <= upper)))
+        if len(outside) == 0:
+            return None
+        j = int(outside[0])
+        return StopRequest(
+            "fault_stopped",
+            f"belief left the joint limits at t = {root_context.get_time():.3f} s: joint {j + 1} μ = {mu[j]:.4g} outside "
+            f"[{lower[j]:.4g}, {upper[j]:.4g}] (faults.belief_limit_stop)",
+        )
 
     return check

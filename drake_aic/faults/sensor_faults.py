@@ -17,7 +17,9 @@ kind            y_k
 ``noise_burst`` u_k + m w_k,  w_k ~ N(0, 1)
 ==============  ==============================================================
 
-Several faults on one entry apply in list order. Then **every** non-finite y_k,
+Several faults on one entry would apply in list order, so one could hide another (a
+``stuck`` listed after a ``nan`` replaces the NaN): :func:`overlapping_faults` finds such a
+pair, and the scenario's validation refuses it. Then **every** non-finite y_k,
 injected or coming from the sensor itself, is rejected and replaced by the last
 delivered sample y_{k−1} (a dropout: hold the last sample), so no NaN or inf
 reaches an estimator, a controller or Drake's PidController. The random draws
@@ -155,3 +157,21 @@ class SensorFaults(LeafSystem):
             for f in onsets:
                 frozen[f.entries] = u[f.entries]
             discrete_state.get_mutable_vector(self._frozen).SetFromVector(frozen)
+
+
+def overlapping_faults(faults, time_step: float):
+    """The first two faults (i, j, joint, channel, start, end) with i < j that act on the
+    same channel of the same joint at a common step, or None: their composition in list
+    order would hide one of them (a ``stuck`` listed after a ``nan`` replaces the NaN)."""
+    for j, b in enumerate(faults):
+        for i, a in enumerate(faults[:j]):
+            if a.channel != b.channel:
+                continue
+            common = sorted(set(a.joints) & set(b.joints))
+            if not common:
+                continue
+            start = max(a.start, b.start)
+            end = min(a.start + a.duration, b.start + b.duration)
+            if end - start > 0.5 * time_step:
+                return i, j, common[0], a.channel, start, end
+    return None

@@ -45,6 +45,9 @@ COMPONENTS = {
     "sample_rejected": ("position rejected", "velocity rejected"),
     "fault_residuals": ("position residual", "velocity residual"),
     "sensor_health": ("position health", "velocity health"),
+    "channel_health": ("position health (F)", "velocity health (F)"),
+    "kinematic_residuals": ("kinematic residual",),
+    "kinematic_alarm": ("kinematic alarm",),
     "fault_detections": ("position detections", "velocity detections"),
     "reference_state": ("reference q", "reference v"),  # the MRAC baseline's reference model
 }

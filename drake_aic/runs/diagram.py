@@ -58,10 +58,10 @@ from drake_aic.config import Scenario
 from drake_aic.aic.controller import ActiveInferenceController
 from drake_aic.aic.estimator import FreeEnergyEstimator
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
-from drake_aic.faults.fault_monitor import FaultMonitor
+from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, KINEMATIC_WINDOW, FaultMonitor
 from drake_aic.aic.learner import HyperparameterLearner
 from drake_aic.plants import PlantPorts
-from drake_aic.faults.safe_stop import SafeHold, safe_stop_check
+from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check
 
 from drake_aic.faults.sensor_faults import SensorFaults
 from drake_aic.runs.channels import ChannelLog
@@ -202,13 +202,16 @@ def add_sensor_faults(builder, observation, scenario: Scenario):
     return block
 
 
-def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_rejected):
-    """Adds ``fault_monitor`` (:class:`FaultMonitor`) on the estimator's prediction errors."""
+def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_rejected, observation):
+    """Adds ``fault_monitor`` (:class:`FaultMonitor`) on the estimator's prediction errors
+    and the observation the blocks receive (its kinematic residual)."""
     s = scenario
     monitor = builder.AddNamedSystem(
         "fault_monitor",
-        FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time),
+        FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time,
+                     kinematic_window=KINEMATIC_WINDOW, kinematic_threshold=KINEMATIC_THRESHOLD),
     )
+    builder.Connect(observation, monitor.GetInputPort("observation"))
     builder.Connect(estimator.GetOutputPort("prediction_errors"), monitor.GetInputPort("prediction_errors"))
     builder.Connect(precision, monitor.GetInputPort("sensory_precision"))
     builder.Connect(sample_rejected, monitor.GetInputPort("sample_rejected"))
@@ -278,7 +281,7 @@ def add_active_inference(builder, scenario: Scenario, observation, target, sampl
     precision = learner.GetOutputPort("sensory_precision")
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, s, estimator, precision, sample_rejected)
+        monitor = add_fault_monitor(builder, s, estimator, precision, sample_rejected, observation)
         if s.faults.response == "exclude":
             precision = monitor.GetOutputPort("sensory_precision")
     connect(precision, estimator.GetInputPort("sensory_precision"))
@@ -322,7 +325,8 @@ def _add_linear_active_inference(builder, scenario: Scenario, observation, targe
     builder.Connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, s, estimator, learner.GetOutputPort("sensory_precision"), sample_rejected)
+        monitor = add_fault_monitor(builder, s, estimator, learner.GetOutputPort("sensory_precision"), sample_rejected,
+                                    observation)
     return estimator, controller, learner, monitor
 
 
@@ -409,7 +413,7 @@ def _add_uaic(builder, scenario: Scenario, observation, target, sample_rejected=
     estimator, controller, precision = add_unbiased_aic(builder, scenario, observation, desired)
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, scenario, estimator, precision, sample_rejected)
+        monitor = add_fault_monitor(builder, scenario, estimator, precision, sample_rejected, observation)
         if scenario.faults.response == "exclude":
             precision = monitor.GetOutputPort("sensory_precision")
     builder.Connect(precision, estimator.GetInputPort("sensory_precision"))
@@ -497,6 +501,9 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
         if monitor is not None:
             signals.update(
                 fault_residuals=monitor.GetOutputPort("residuals"),
+                kinematic_residuals=monitor.GetOutputPort("kinematic_residuals"),
+                kinematic_alarm=monitor.GetOutputPort("kinematic_alarm"),
+                channel_health=monitor.GetOutputPort("channel_health"),
                 sensor_health=monitor.GetOutputPort("sensor_health"),
                 fault_detections=monitor.GetOutputPort("detections"),
             )
@@ -507,7 +514,8 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
             builder.Connect(actuation, hold.GetInputPort("command"))
             builder.Connect(observation, hold.GetInputPort("observation"))
             builder.Connect(monitor.GetOutputPort("stop_requested"), hold.GetInputPort("stop_requested"))
-            builder.Connect(monitor.GetOutputPort("sensor_health"), hold.GetInputPort("sensor_health"))
+            # The hold damps on o' unless o' itself is suspect (the kinematic alarm cannot say which channel lies).
+            builder.Connect(monitor.GetOutputPort("channel_health"), hold.GetInputPort("sensor_health"))
             actuation = hold.GetOutputPort("actuation")
             signals["stop_requested"] = monitor.GetOutputPort("stop_requested")
         signals.update(
@@ -563,4 +571,8 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
                      ghosts=ghosts if meshcat else {})
     if s.faults.response == "safe_stop":
         aic.stop_checks.append(safe_stop_check(diagram.GetSubsystemByName("fault_monitor")))
+    if s.faults.belief_limit_stop:
+        plant = plant_ports.plant
+        aic.stop_checks.append(belief_limit_check(signals["belief"], s.num_joints, plant.GetPositionLowerLimits(),
+                                                  plant.GetPositionUpperLimits()))
     return aic

@@ -68,7 +68,7 @@ INTEGRATOR_FAILURE = "Error control wants to select step smaller than minimum al
 
 class RunTooLarge(ValueError):
     """The run's logs would exceed ``Scenario.max_log_gib``; the message gives the numbers and the fix."""
-from drake_aic.faults.fault_monitor import fault_summary
+from drake_aic.faults.fault_monitor import fault_summary, late_flag_window
 
 
 @dataclass
@@ -320,7 +320,8 @@ def summarize(scenario: Scenario, data: dict, status: str = "complete", message:
     summary["torque_finite"] = bool(np.all(np.isfinite(data["actuation"])))
     if "sensor_health" in data:
         summary["faults"] = fault_summary(
-            data["t"], data["fault_active"], data["sensor_health"], grace=scenario.faults.window
+            data["t"], data["fault_active"], data["sensor_health"], late=late_flag_window(scenario),
+            kinematic_alarm=data.get("kinematic_alarm"),
         )
     summary["config"] = scenario.resolved()
     return summary

@@ -49,7 +49,10 @@ def fault_schedule(duration: float, seed: int, time_step: float = 1e-3) -> list:
             magnitude = abs(magnitude)
         start, steps = round(t / time_step) * time_step, max(1, round(length / time_step))
         fault = SensorFault(kind, channel, [int(rng.integers(1, 8))], start, steps * time_step, magnitude)
-        faults.append(dataclasses.asdict(fault))
+        # Faults on one channel of one joint may not overlap (the scenario refuses them): such a draw is dropped.
+        if not any(f["channel"] == channel and set(f["joints"]) & set(fault.joints)
+                   and f["start"] + f["duration"] > start + 1e-9 for f in faults):
+            faults.append(dataclasses.asdict(fault))
 
 
 def _rss_mib() -> float:
