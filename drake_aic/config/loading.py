@@ -288,6 +288,11 @@ def apply(scenario: Scenario, changes: Mapping[str, Any]) -> Scenario:
         if parts[-1] not in target:
             raise ValueError(f"{key}: unknown field; allowed: one of {sorted(target)}")
         target[parts[-1]] = plain(value)
+    if data["robot"]["plant"] != scenario.robot.plant:
+        raise ValueError(
+            f"robot.plant: changing '{scenario.robot.plant}' to {excerpt(data['robot']['plant'], 40)} would run this "
+            "scenario's gains, limits and initial state on another plant; allowed: start from that plant's scenario "
+            "(load_scenario)")
     return scenario_from_dict(data)
 
 

@@ -355,6 +355,10 @@ def simulate(scenario: Scenario, *, progress: bool = False, meshcat=None, viewer
     thread; see :func:`stop_on_signals`). With a ``meshcat`` the run is drawn into it
     (see :mod:`drake_aic.viewer.scene`), paced by ``viewer.realtime_rate`` (a
     :class:`~drake_aic.viewer.scene.ViewerConfig`)."""
+    from drake_aic.config.loading import check_scenario, load_scenario
+
+    # The one validation (a name is a shipped scenario; a Scenario changed in place is checked again).
+    scenario = load_scenario(scenario) if isinstance(scenario, str) else check_scenario(scenario, quiet=True)
     note = first_run_note(scenario) if progress else None  # before the build converts the meshes
     aic = build_diagram(scenario, meshcat=meshcat, viewer=viewer)
     check_run_size(aic)

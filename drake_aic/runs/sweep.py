@@ -115,7 +115,13 @@ def grid(base: Scenario, axes: Mapping[str, Sequence], *, zip_axes: bool = False
     :data:`MAX_RUNS`) is refused with the numbers. A ``robot.plant`` axis is refused (the base
     scenario's gains, limits and initial state belong to its plant), and so are two
     points that are the same run (a value given twice, or ``1`` and ``1.0``)."""
+    if not isinstance(axes, Mapping):
+        raise ValueError(f"--grid: {excerpt(axes)} is not a mapping of fields to lists of values")
     keys = list(axes)
+    for k in keys:
+        if isinstance(axes[k], (str, bytes, Mapping)) or not hasattr(axes[k], "__iter__"):
+            raise ValueError(f"--grid {excerpt(k, 40)}: {excerpt(axes[k])} is not a list of values; allowed: e.g. "
+                             f"{{'{k}': [1.0, 2.0]}}")
     values = [list(axes[k]) for k in keys]
     for k, v in zip(keys, values):
         if len(v) == 0:
