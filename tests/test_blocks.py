@@ -615,7 +615,7 @@ def test_msd_diagram_symbolic_conversion():
     with pytest.raises(RuntimeError, match="RandomSource"):
         build_diagram(load_scenario("msd", ["aic.blocks=reference"])).diagram.ToSymbolic()
     symbolic = build_diagram(load_scenario("msd", ["sensor.noise_std=0", "aic.blocks=reference"])).diagram.ToSymbolic()
-    assert symbolic.GetSubsystemByName("estimator") is not None
+    assert symbolic.GetSubsystemByName("aic").GetSubsystemByName("estimator") is not None
 
 
 # ----------------------------------------------------------------------

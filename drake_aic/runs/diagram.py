@@ -1,21 +1,24 @@
-"""Builds the closed loop: plant → sensor → estimator/learner/controller → plant.
+"""Builds the closed loop: plant → sensor → AicController (estimator, controller, learner) → plant.
 
 ::
 
-    plant.state ─► sensor ─► observation ─┬─► estimator ─► belief ─┬─► controller ─► actuation ─► plant
-                                          ├─► learner  ◄───────────┘        ▲
-    target ───────────────────────────────┴──────► (estimator, learner)     │
-    learner.sensory_precision ─► estimator, controller;  learner.tau_inverse ─► estimator
-    estimator.prior_precision ─► learner
+    plant.state ─► sensor ─► observation ─► aic.estimated_state      aic.actuation ─► plant
+    target μ_d ─► desired_state [μ_d; 0] ─► aic.desired_state
+
+``aic`` is the public :class:`~drake_aic.aic.aic_controller.AicController` built from the
+scenario's ``aic`` and ``learning`` groups: the one way every scenario, ``reproduce``,
+``sweep`` and ``bench`` runs the AIC. Its docstring shows its inner wiring.
 
 Subsystem names: ``plant``, ``sensor``, ``observation_guard`` (a
 :class:`~drake_aic.faults.finite_guard.FiniteGuard` between the sensor and every block that
-reads the observation), ``target``, ``estimator``,
-``controller``, ``learner`` (plus, with loggers, ``log_channels`` and ``log``: every
-logged signal through one Multiplexer into one VectorLogSink, read by name through
+reads the observation), ``target``, ``desired_state``, ``aic`` with ``estimator``,
+``controller``, ``learner`` inside (:meth:`AicDiagram.system` finds them by name too;
+plus, with loggers, ``log_channels`` and ``log``: every logged signal through one
+Multiplexer into one VectorLogSink, read by name through
 :class:`~drake_aic.runs.channels.ChannelLog`; and, for the
-Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``). With
-``controller: pid`` or ``pd`` the AIC blocks are replaced by Drake's
+Panda, ``gravity_compensation``, ``torque_sum``, ``torque_limiter``: the robot's own
+gravity compensation, outside the controller). With
+``controller: pid`` or ``pd`` the AIC is replaced by Drake's
 ``PidController`` under the name ``controller``, on the same plant and sensor
 (with ``controller: inverse_dynamics`` by Drake's ``InverseDynamicsController``,
 computed torque on a model of the plant); with ``controller: uaic`` by the unbiased
@@ -29,12 +32,15 @@ plant alone costs.
 Sensor faults (only when the scenario has ``faults``, a ``fault_response`` or
 ``fault_monitor: true``; otherwise none of these blocks exists): ``sensor_faults``
 between the sensor and every block that reads the observation (PID included);
-with the AIC or the u-AIC, ``fault_monitor`` on the estimator's ``prediction_errors`` and the
-learner's precision (with ``fault_response: exclude`` its gated precision feeds
-the estimator and the controller instead), and with ``safe_stop`` a ``safe_stop``
+with the AIC, ``fault_monitor`` on the controller's ``prediction_errors`` and the
+learner's ``sensory_precision`` (with ``fault_response: exclude`` its gated precision
+feeds the controller's ``applied_precision`` input, which the estimator and the torque
+block then read instead; with the u-AIC, on its estimator's, whose precision input it then
+gates), and with ``safe_stop`` a ``safe_stop``
 block between the controller and the plant.
 """
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -55,11 +61,9 @@ from pydrake.common import RandomDistribution
 
 from drake_aic.aic import free_energy as fe
 from drake_aic.config import Scenario
-from drake_aic.aic.controller import ActiveInferenceController
-from drake_aic.aic.estimator import FreeEnergyEstimator
+from drake_aic.aic.aic_controller import AicController
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
 from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, KINEMATIC_WINDOW, FaultMonitor
-from drake_aic.aic.learner import HyperparameterLearner
 from drake_aic.plants import PlantPorts
 from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check
 
@@ -88,6 +92,12 @@ class AicDiagram:
     stop_checks: list = field(default_factory=list)
 
     def system(self, name: str):
+        """The subsystem ``name``: of the diagram, else of its AicController ``aic``
+        (``estimator``, ``controller``, ``learner``)."""
+        if not self.diagram.HasSubsystemNamed(name) and self.diagram.HasSubsystemNamed("aic"):
+            aic = self.diagram.GetSubsystemByName("aic")
+            if aic.HasSubsystemNamed(name):
+                return aic.GetSubsystemByName(name)
         return self.diagram.GetSubsystemByName(name)
 
     def create_context(self):
@@ -171,19 +181,6 @@ def add_plant(builder, scenario: Scenario, *, drawn: bool = False) -> PlantPorts
     )
 
 
-def aic_block_classes(scenario: Scenario):
-    """(estimator, controller, learner) classes: the fast float blocks of
-    :mod:`drake_aic.aic.fast.blocks` unless ``blocks: reference`` or numba cannot load, else
-    the TemplateSystem reference blocks (float, AutoDiffXd, Expression; same results)."""
-    from drake_aic.aic.fast import compiled
-
-    if scenario.aic.blocks == "fast" and compiled.AVAILABLE:
-        from drake_aic.aic.fast.blocks import FastController, FastEstimator, FastLearner
-
-        return FastEstimator, FastController, FastLearner
-    return FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner
-
-
 def add_sensor_faults(builder, observation, scenario: Scenario):
     """Adds ``sensor_faults`` (:class:`SensorFaults`) after the sensor; returns the block."""
     s = scenario
@@ -218,116 +215,34 @@ def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_
     return monitor
 
 
-def add_active_inference(builder, scenario: Scenario, observation, target, sample_rejected=None):
-    """Adds ``estimator``, ``controller`` and ``learner`` and wires them to each other.
+def add_aic_controller(builder, scenario: Scenario, observation, target, sample_rejected=None):
+    """Adds the :class:`~drake_aic.aic.aic_controller.AicController` ``aic`` (its blocks
+    ``estimator``, ``controller``, ``learner`` inside), fed the observation and the desired
+    state [μ_d; 0] (``desired_state``).
 
-    With ``sample_rejected`` (the SensorFaults mask) it also adds ``fault_monitor``;
-    with ``fault_response: exclude`` the estimator and the controller then read the
-    monitor's gated precision instead of the learner's. Returns the blocks and the
-    monitor (None without one)."""
-    s, n = scenario, scenario.num_joints
-    if s.aic.blocks == "linear":
-        return _add_linear_active_inference(builder, s, observation, target, sample_rejected)
-    FreeEnergyEstimator, ActiveInferenceController, HyperparameterLearner = aic_block_classes(s)
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
-    mu0 = s.per_joint("aic.initial_mu") if s.aic.initial_mu else q0
-    mu_p0 = s.per_joint("aic.initial_mu_prime") if s.aic.initial_mu_prime else v0
-    estimator = builder.AddNamedSystem(
-        "estimator",
-        FreeEnergyEstimator(
-            num_joints=n,
-            time_step=s.run.time_step,
-            initial_belief=np.concatenate([mu0, mu_p0, s.per_joint("aic.initial_mu_pp")]),
-            kappa_mu=s.per_joint("aic.kappa_mu"),
-            sigma_mu_inv=s.per_joint("aic.sigma_mu_inv"),
-            sigma_mu_prime_inv=s.per_joint("aic.sigma_mu_prime_inv"),
-            pid_joints=s.pid_joints,
-            log_det=s.aic.log_det_terms,
-            updated_belief_output=s.aic.action_belief == "after_update",
-        ),
-    )
-    controller = builder.AddNamedSystem(
-        "controller",
-        ActiveInferenceController(
-            num_joints=n,
-            time_step=s.run.time_step,
-            initial_action=s.per_joint("aic.initial_action"),
-            kappa_a=s.per_joint("aic.kappa_a"),
-            action_limit=s.per_joint("aic.action_limit"),
-        ),
-    )
-    learner = builder.AddNamedSystem(
-        "learner",
-        HyperparameterLearner(
-            num_joints=n,
-            time_step=s.run.time_step,
-            sigma_o_inv=s.per_joint("aic.sigma_o_inv"),
-            sigma_o_prime_inv=s.per_joint("aic.sigma_o_prime_inv"),
-            tau_inv=s.per_joint("aic.tau_inv"),
-            learn=s.learning.learn,
-            kappa_sigma=s.per_joint("learning.kappa_sigma"),
-            kappa_tau=s.per_joint("learning.kappa_tau"),
-            precision_min=s.per_joint("learning.precision_min"),
-            precision_max=s.per_joint("learning.precision_max"),
-            tau_inv_min=s.per_joint("learning.tau_inv_min"),
-            log_det=s.aic.log_det_terms,
-        ),
-    )
-    connect = builder.Connect
-    for block in (estimator, controller, learner):
-        connect(observation, block.GetInputPort("observation"))
-    connect(target, estimator.GetInputPort("target"))
-    connect(target, learner.GetInputPort("target"))
-    precision = learner.GetOutputPort("sensory_precision")
+    With ``sample_rejected`` (the SensorFaults mask) it also adds ``fault_monitor`` on the
+    controller's ``prediction_errors`` and ``sensory_precision``; with ``fault_response:
+    exclude`` the monitor's gated precision feeds the controller's ``applied_precision``
+    input. Returns the controller and the monitor (None without one)."""
+    s = scenario
+    # aic.initial_mu, initial_mu_prime empty: the initial state (so a default context of any
+    # diagram holding this controller starts from the scenario's belief).
+    aic = dataclasses.replace(s.aic, initial_mu=s.aic.initial_mu or s.per_joint("robot.initial_position").tolist(),
+                              initial_mu_prime=s.aic.initial_mu_prime or s.per_joint("robot.initial_velocity").tolist())
+    exclude = sample_rejected is not None and s.faults.response == "exclude"
+    desired = _add_desired_state(builder, s.num_joints, target)
+    controller = builder.AddNamedSystem("aic", AicController(
+        num_joints=s.num_joints, time_step=s.run.time_step, aic=aic, learning=s.learning,
+        applied_precision_input=exclude))
+    builder.Connect(observation, controller.get_input_port_estimated_state())
+    builder.Connect(desired, controller.get_input_port_desired_state())
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, s, estimator, precision, sample_rejected, observation)
-        if s.faults.response == "exclude":
-            precision = monitor.GetOutputPort("sensory_precision")
-    connect(precision, estimator.GetInputPort("sensory_precision"))
-    connect(precision, controller.GetInputPort("sensory_precision"))
-    connect(learner.GetOutputPort("tau_inverse"), estimator.GetInputPort("tau_inverse"))
-    # The action reads μ̃_k (before_update, the default) or μ̃_{k+1} (after_update, Pezzato's loop).
-    action_belief = "belief" if s.aic.action_belief == "before_update" else "updated_belief"
-    connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
-    connect(estimator.GetOutputPort("belief"), learner.GetInputPort("belief"))
-    connect(estimator.GetOutputPort("prior_precision"), learner.GetInputPort("prior_precision"))
-    return estimator, controller, learner, monitor
-
-
-def _add_linear_active_inference(builder, scenario: Scenario, observation, target, sample_rejected=None):
-    """``blocks: linear`` (validated: learn: [], no fault_response: exclude): the three
-    roles of :mod:`drake_aic.aic.fast.linear`, which read only what can change as the run goes."""
-    from drake_aic.aic.fast.linear import ConstantLearner, LinearController, LinearEstimator
-
-    s, n = scenario, scenario.num_joints
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
-    mu0 = s.per_joint("aic.initial_mu") if s.aic.initial_mu else q0
-    mu_p0 = s.per_joint("aic.initial_mu_prime") if s.aic.initial_mu_prime else v0
-    learner = builder.AddNamedSystem("learner", ConstantLearner(
-        num_joints=n, time_step=s.run.time_step, sigma_o_inv=s.per_joint("aic.sigma_o_inv"),
-        sigma_o_prime_inv=s.per_joint("aic.sigma_o_prime_inv"), tau_inv=s.per_joint("aic.tau_inv"),
-        precision_min=s.per_joint("learning.precision_min"), precision_max=s.per_joint("learning.precision_max"),
-        tau_inv_min=s.per_joint("learning.tau_inv_min"), log_det=s.aic.log_det_terms))
-    precision = np.concatenate([s.per_joint("aic.sigma_o_inv"), s.per_joint("aic.sigma_o_prime_inv")])
-    estimator = builder.AddNamedSystem("estimator", LinearEstimator(
-        num_joints=n, time_step=s.run.time_step, initial_belief=np.concatenate([mu0, mu_p0, s.per_joint("aic.initial_mu_pp")]),
-        kappa_mu=s.per_joint("aic.kappa_mu"), sigma_mu_inv=s.per_joint("aic.sigma_mu_inv"),
-        sigma_mu_prime_inv=s.per_joint("aic.sigma_mu_prime_inv"), sensory_precision=precision,
-        tau_inv=s.per_joint("aic.tau_inv"), pid_joints=s.pid_joints, updated_belief_output=s.aic.action_belief == "after_update"))
-    controller = builder.AddNamedSystem("controller", LinearController(
-        num_joints=n, time_step=s.run.time_step, initial_action=s.per_joint("aic.initial_action"),
-        kappa_a=s.per_joint("aic.kappa_a"), action_limit=s.per_joint("aic.action_limit"), sensory_precision=precision))
-    builder.Connect(observation, estimator.GetInputPort("observation"))
-    builder.Connect(target, estimator.GetInputPort("target"))
-    builder.Connect(observation, controller.GetInputPort("observation"))
-    action_belief = "belief" if s.aic.action_belief == "before_update" else "updated_belief"
-    builder.Connect(estimator.GetOutputPort(action_belief), controller.GetInputPort("belief"))
-    monitor = None
-    if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, s, estimator, learner.GetOutputPort("sensory_precision"), sample_rejected,
+        monitor = add_fault_monitor(builder, s, controller, controller.GetOutputPort("sensory_precision"), sample_rejected,
                                     observation)
-    return estimator, controller, learner, monitor
+        if exclude:
+            builder.Connect(monitor.GetOutputPort("sensory_precision"), controller.GetInputPort("applied_precision"))
+    return controller, monitor
 
 
 def drake_pid_gains(scenario: Scenario):
@@ -494,7 +409,7 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
 
     if s.controller in ("aic", "uaic"):
         if s.controller == "aic":
-            estimator, controller, learner, monitor = add_active_inference(builder, s, observation, target, rejected)
+            controller, monitor = add_aic_controller(builder, s, observation, target, rejected)
         else:
             estimator, controller, monitor = _add_uaic(builder, s, observation, target, rejected)
         actuation = controller.GetOutputPort("actuation")
@@ -518,23 +433,22 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
             builder.Connect(monitor.GetOutputPort("channel_health"), hold.GetInputPort("sensor_health"))
             actuation = hold.GetOutputPort("actuation")
             signals["stop_requested"] = monitor.GetOutputPort("stop_requested")
-        signals.update(
-            belief=estimator.GetOutputPort("belief"),
-            prediction_errors=estimator.GetOutputPort("prediction_errors"),
-            # blocks: linear has no free_energy port (F is quadratic in the errors).
-            **({"free_energy": estimator.GetOutputPort("free_energy")} if estimator.HasOutputPort("free_energy") else {}),
-            actuation=actuation,
-        )
         if s.controller == "aic":
-            signals.update(
-                clipped_steps=controller.GetOutputPort("clipped_steps"),
-                equivalent_pid_gains=controller.GetOutputPort("equivalent_pid_gains"),
-                sensory_precision=learner.GetOutputPort("sensory_precision"),
-                tau_inverse=learner.GetOutputPort("tau_inverse"),
-            )
+            # Every port the controller exports (blocks: linear has no free_energy: F is quadratic
+            # in the errors), the action after the safe stop when there is one.
+            for name in ("belief", "prediction_errors", "free_energy", "actuation", "clipped_steps",
+                         "equivalent_pid_gains", "sensory_precision", "tau_inverse"):
+                if controller.HasOutputPort(name):
+                    signals[name] = actuation if name == "actuation" else controller.GetOutputPort(name)
         else:
-            signals.update(integral=controller.GetOutputPort("integral"),
-                           clamped_steps=controller.GetOutputPort("clamped_steps"))
+            signals.update(
+                belief=estimator.GetOutputPort("belief"),
+                prediction_errors=estimator.GetOutputPort("prediction_errors"),
+                **({"free_energy": estimator.GetOutputPort("free_energy")} if estimator.HasOutputPort("free_energy") else {}),
+                actuation=actuation,
+                integral=controller.GetOutputPort("integral"),
+                clamped_steps=controller.GetOutputPort("clamped_steps"),
+            )
     elif s.controller == "mrac":
         from drake_aic.runs.uaic_mrac import add_mrac
 
