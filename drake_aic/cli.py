@@ -336,7 +336,7 @@ def cmd_bench(args):
                             "beside the file)")
         if not os.path.isfile(args.render):
             raise UserError(f"bench --render: no file {args.render}")
-        print(f"wrote {render_saved(args.render, args.report)}")
+        print(f"wrote {_as_user_error(render_saved, args.render, args.report)}")
         return 0
     if args.out is not None:
         _as_user_error(check_out_dir, args.out)

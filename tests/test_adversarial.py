@@ -5,7 +5,7 @@ The whole corpus and its table: ``python -m tests.adversarial.corpus --out docs/
 import pytest
 
 from adversarial import corpus
-from adversarial.harness import ACCEPTED, ONE_LINE, run_case
+from adversarial.harness import ACCEPTED, ONE_LINE, WARNED, run_case
 
 API = corpus.api_cases()
 
@@ -34,4 +34,4 @@ SAMPLE = (_sample(corpus.config_cases(), 4) + _sample(corpus.set_cases(), 8) + _
 @pytest.mark.parametrize("case", SAMPLE, ids=[f"{c.group}: {c.name}"[:80] for c in SAMPLE])
 def test_a_sample_of_the_command_line_cases(case):
     result = run_case(case)
-    assert result.outcome == (ACCEPTED if case.expect == "ok" else ONE_LINE), result.message[-1500:]
+    assert result.outcome == {"ok": ACCEPTED, "warn": WARNED, "error": ONE_LINE}[case.expect], result.message[-1500:]

@@ -198,10 +198,9 @@ def test_monitor_settings_without_a_monitor_warn():
         load_scenario("msd", ["faults.threshold=[1, 1]", "faults.monitor=true"])
 
 
-def test_arm_time_beyond_the_run_is_refused():
-    with pytest.raises(ValueError) as info:
+def test_arm_time_beyond_the_run_warns():
+    with pytest.warns(ScenarioWarning, match="faults.arm_time"):
         load_scenario("msd", ["faults.monitor=true", "faults.arm_time=100"])
-    assert "faults.arm_time" in one_line(info)
 
 
 @pytest.mark.parametrize("overrides, field", [

@@ -87,8 +87,15 @@ def write_report(r: dict, out_dir: str, report: str) -> str:
 def render_saved(bench_json: str, report: str | None = None) -> str:
     """Re-renders the report (default: benchmarks.md beside the file) and growth.png (beside the
     file) from a saved ``bench.json``, measuring nothing; returns the report's path."""
-    with open(bench_json) as f:
-        r = json.load(f)
+    try:
+        with open(bench_json, encoding="utf-8") as f:
+            r = json.load(f)
+    except (UnicodeDecodeError, ValueError) as e:
+        raise ValueError(f"bench --render: '{bench_json}' is not a bench.json (not JSON: {str(e).splitlines()[0][:80]}); "
+                         "allowed: the bench.json that drake-aic bench writes") from None
+    if not isinstance(r, dict) or not {"machine", "settings"} <= set(r):
+        raise ValueError(f"bench --render: '{bench_json}' is JSON but not a bench.json; allowed: the bench.json that "
+                         "drake-aic bench writes")
     out_dir = os.path.dirname(os.path.abspath(bench_json))
     report = report or os.path.join(out_dir, "benchmarks.md")
     write_report(r, out_dir, report)

@@ -380,8 +380,8 @@ def _validate_faults(s: Scenario) -> None:
         _check("fault_window", s.faults.window, lambda v: v >= s.run.time_step,
                f"time_step ({s.run.time_step}) <= fault_window < inf s")
         if s.faults.arm_time >= s.run.duration:
-            raise ValueError(f"faults.arm_time: {s.faults.arm_time:g} s is not before the run's end (run.duration "
-                             f"{s.run.duration:g} s): the monitor would never flag; allowed: 0 <= arm_time < duration")
+            _warn(f"faults.arm_time: {s.faults.arm_time:g} s is not before the run's end (run.duration {s.run.duration:g} s): "
+                  "the monitor's residuals never flag in this run (only rejected, non-finite samples do)")
         if s.faults.response == "none" and s.faults.safe_stop_damping != default.safe_stop_damping:
             _warn("faults.safe_stop_damping: set, but has no effect: faults.response is 'none' (only safe_stop holds the arm)")
     if s.faults.response == "safe_stop" and not s.run.close_loop:

@@ -25,7 +25,8 @@ def _simulate(*sets, plant="msd", out="out", extra=()):
     argv = ["simulate", plant]
     for s in sets:
         argv += ["--set", s]
-    return argv + ["--set", "run.duration=0.01", "--quiet", "--out", out, *extra]
+    duration = [] if any(s.startswith("run.duration=") for s in sets) else ["--set", "run.duration=0.01"]
+    return argv + duration + ["--quiet", "--out", out, *extra]
 
 
 def _with_file(name, content, argv_of):
@@ -65,7 +66,7 @@ def config_cases():
         cases.append(_config(f"block nesting {depth} deep", "".join("  " * i + f"k{i}:\n" for i in range(depth)) + "  " * depth + "x: 1\n"))
     cases.append(Case("3,000,000 numbers", "config file", setup=_with_file(
         "big.yaml", "aic:\n  kappa_mu: [" + ", ".join(["1"] * 3_000_000) + "]\n", lambda p: _simulate() + ["--config", p])))
-    cases.append(Case("300 kB of comments", "config file", setup=_with_file(
+    cases.append(Case("300 kB of comments (under the 1 MiB limit)", "config file", "ok", setup=_with_file(
         "comments.yaml", "# " + "x" * 300_000 + "\n", lambda p: _simulate() + ["--config", p])))
     cases.append(Case("a 200 kB key", "config file", setup=_with_file(
         "key.yaml", "k" * 200_000 + ": 1\n", lambda p: _simulate() + ["--config", p])))
@@ -238,7 +239,6 @@ def set_cases():
     contradictions = {
         "close_loop false with pid": ["controller=pid", "run.close_loop=false"],
         "close_loop false with safe_stop": ["faults.response=safe_stop", "run.close_loop=false"],
-        "fault arm_time beyond the run": ["faults.monitor=true", "faults.arm_time=5"],
         "a log_period that would be rounded": ["run.log_period=0.0015"],
         "gains with controller: aic": ["gains.kp=1"],
         "ki with controller: pd": ["controller=pd", "gains.ki=1"],
@@ -261,6 +261,7 @@ def set_cases():
         "safe_stop_damping without safe_stop": ["faults.safe_stop_damping=3"],
         "safe_stop_damping with response none": ["faults.monitor=true", "faults.safe_stop_damping=3"],
         "kappa_tau without learning tau": ["learning.kappa_tau=1"],
+        "fault arm_time beyond the run": ["faults.monitor=true", "faults.arm_time=5"],
         "learning with controller: pid": ["controller=pid", "learning.learn=[tau]", "learning.kappa_tau=1"],
     }
     for name, items in no_effect.items():
