@@ -80,6 +80,8 @@ def read_yaml_file(path: str, what: str) -> dict:
 
     text = read_config_text(path, what)
     check_yaml_text(text, f"{what}: {excerpt(path)}")
+    if not text.lstrip("\ufeff").strip():
+        return {}  # an empty file: no changes (Drake's loader takes an empty string for no data)
     try:
         data = yaml_load(data=text)
     except (yaml.YAMLError, RuntimeError) as e:
@@ -137,6 +139,17 @@ def _check_moved(key: str, value) -> None:
             f"{key}: the scenario's fields are grouped now; allowed: {new} (e.g. --set {new}=... or, in YAML, "
             f"{new.split('.')[0]}: {{{new.split('.', 1)[1]}: ...}})"
         )
+
+
+def _check_layer(data: dict) -> dict:
+    """One layer (the scenario file, --config, the --set values) checked for flat names,
+    unknown keys and groups that are not mappings before it is merged: a later layer
+    must not hide an earlier one's mistake (``run: [1, 2]`` in a file, then ``--set
+    run.duration=1``)."""
+    for key, value in data.items():
+        _check_moved(key, value)
+    _check_structure(Scenario, data, "")
+    return data
 
 
 def _merge(base: dict, extra: dict) -> dict:
@@ -319,10 +332,11 @@ def load_scenario(name_or_path: str = "msd", overrides=None, *, config_file=None
     def plant_of(d):
         return d["robot"].get("plant", "msd") if isinstance(d.get("robot"), dict) else "msd"
 
+    _check_layer(data)
     plant = plant_of(data)
     if config_file is not None:
-        data = _merge(data, read_yaml_file(config_file, "--config"))
-    data = _merge(data, parse_overrides(overrides))
+        data = _merge(data, _check_layer(read_yaml_file(config_file, "--config")))
+    data = _merge(data, _check_layer(parse_overrides(overrides)))
     other = plant_of(data)
     if shipped and other != plant and other in PLANTS:
         raise ValueError(

@@ -387,14 +387,6 @@ def _validate_faults(s: Scenario) -> None:
     if s.faults.response == "safe_stop" and not s.run.close_loop:
         raise ValueError("faults.response: 'safe_stop' holds the arm through the torque, and run.close_loop: false "
                          "applies no torque; allowed with close_loop false: none or exclude")
-    _validate_fault_overlaps(s)
-    if s.faults.belief_limit_stop:
-        if s.controller not in ("aic", "uaic"):
-            raise ValueError(f"faults.belief_limit_stop: needs a belief (controller: aic or uaic), got controller "
-                             f"'{s.controller}'; allowed: false")
-        if s.robot.plant == "msd":
-            raise ValueError("faults.belief_limit_stop: the msd has no joint limits, so it would never stop; allowed: "
-                             "false, or robot.plant: panda or arm")
     n = s.num_joints
     for i, f in enumerate(s.faults.injected):
         name = f"faults.injected[{i}]"
@@ -423,6 +415,14 @@ def _validate_faults(s: Scenario) -> None:
         }[f.kind]
         if not allowed[0]:
             raise ValueError(f"{name}.magnitude: {m} is out of range for kind {f.kind}; allowed: {allowed[1]}")
+    _validate_fault_overlaps(s)
+    if s.faults.belief_limit_stop:
+        if s.controller not in ("aic", "uaic"):
+            raise ValueError(f"faults.belief_limit_stop: needs a belief (controller: aic or uaic), got controller "
+                             f"'{s.controller}'; allowed: false")
+        if s.robot.plant == "msd":
+            raise ValueError("faults.belief_limit_stop: the msd has no joint limits, so it would never stop; allowed: "
+                             "false, or robot.plant: panda or arm")
 
 
 # ----------------------------------------------------------------------

@@ -59,7 +59,7 @@ class Case:
     argv: list | None = None
     call: Callable | None = None
     setup: Callable | None = None
-    timeout: float = 60.0
+    timeout: float = 60.0  # a valid case gets at least VALID_TIMEOUT (it may simulate on a loaded machine)
     shown: str = ""  # what the table shows as the input (default: argv or the call's text)
 
 
@@ -124,6 +124,9 @@ def _classify(case: Case, kind, code, message: str) -> str:
     return TRACEBACK
 
 
+VALID_TIMEOUT = 180.0
+
+
 def run_case(case: Case, memory_gib: float = 4.0) -> Result:
     """Runs one case in a forked child (time limit ``case.timeout``, address space
     ``memory_gib``) and classifies it."""
@@ -135,7 +138,8 @@ def run_case(case: Case, memory_gib: float = 4.0) -> Result:
         process.start()
         child_end.close()
         got = None
-        if parent.poll(case.timeout):
+        timeout = case.timeout if case.expect == "error" else max(case.timeout, VALID_TIMEOUT)
+        if parent.poll(timeout):
             try:
                 got = parent.recv()
             except EOFError:
@@ -145,8 +149,8 @@ def run_case(case: Case, memory_gib: float = 4.0) -> Result:
             os.kill(process.pid, signal.SIGKILL)
         process.join(10)
         if got is None:
-            if seconds >= case.timeout:
-                return Result(case, HANG, f"no answer within {case.timeout:g} s", seconds)
+            if seconds >= timeout:
+                return Result(case, HANG, f"no answer within {timeout:g} s", seconds)
             return Result(case, HANG if process.exitcode == -signal.SIGKILL else TRACEBACK,
                           f"the child died (exit code {process.exitcode})", seconds)
     kind, code, message = got
