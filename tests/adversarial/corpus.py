@@ -531,7 +531,7 @@ def write_report(results, path: str, wall: float) -> None:
         "Made by `python -m tests.adversarial.corpus --out docs/adversarial.md` (`tests/adversarial/`): "
         f"{len(results)} inputs ({bad} bad, {len(results) - bad} valid) through the command line and the API, each in a "
         "forked child with a time limit (60 s, longer for the few valid runs) and a 4 GiB address-space limit; "
-        f"{wall:.0f} s of wall time on a shared 2-core machine. `tests/test_adversarial.py` runs a representative "
+        f"{wall:.0f} s of wall time on a shared 2-core machine (after one warm-up run that compiles numba's kernels before the forks). `tests/test_adversarial.py` runs a representative "
         "part of it in the test suite.",
         "",
         "A bad input must be refused in one line (exit code 2 from the command line, a `ValueError` with a one-line "
@@ -560,6 +560,13 @@ def main(argv=None) -> int:
 
     for module in ("drake_aic.cli", "drake_aic.runs.sweep", "drake_aic.runs.simulate"):  # once, before the forks
         importlib.import_module(module)
+    # Not a case: one short run before the forks, so numba's kernels are compiled (or loaded
+    # from its cache) once and every child inherits them; a cold cache would otherwise make
+    # the first valid run in a child take minutes on a loaded machine and count as a hang.
+    from drake_aic.config import load_scenario
+    from drake_aic.runs.simulate import simulate
+
+    simulate(load_scenario("msd", changes={"run.duration": 0.01}))
 
     cases = [c for c in all_cases() if args.only is None or args.only in c.name]
     start = time.monotonic()
