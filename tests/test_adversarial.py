@@ -31,7 +31,17 @@ SAMPLE = (_sample(corpus.config_cases(), 4) + _sample(corpus.set_cases(), 8) + _
           + [c for c in corpus.option_cases() if "scheduler tcp://127.0.0.1:1" not in c.name][::5])
 
 
+@pytest.fixture(scope="module")
+def warm():
+    """One short run in this process before the forks (as the corpus's main does): numba's
+    kernels compiled or loaded once, inherited by every child."""
+    from drake_aic.config import load_scenario
+    from drake_aic.runs.simulate import simulate
+
+    simulate(load_scenario("msd", changes={"run.duration": 0.01}))
+
+
 @pytest.mark.parametrize("case", SAMPLE, ids=[f"{c.group}: {c.name}"[:80] for c in SAMPLE])
-def test_a_sample_of_the_command_line_cases(case):
+def test_a_sample_of_the_command_line_cases(case, warm):
     result = run_case(case)
     assert result.outcome == {"ok": ACCEPTED, "warn": WARNED, "error": ONE_LINE}[case.expect], result.message[-1500:]
