@@ -353,7 +353,7 @@ def cmd_stability(args):
     grid = _as_user_error(st.parse_grid, args.grid)
     _as_user_error(check_out_dir, args.out)
     workers = args.workers or os.cpu_count() or 1
-    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=workers, eigenvalues=True)
+    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=workers, eigenvalues=True, max_runs=args.max_runs)
     written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
     maps = write_maps(rows, grid, args.out, title=_scenario_name(args.scenario))
     written += maps
@@ -469,6 +469,8 @@ def build_parser():
         help="values of one scenario field (repeat for more axes; the first two are the heatmap's)",
     )
     workers_arg(p, "processes for the linearizations")
+    p.add_argument("--max-runs", type=_positive, default=None, metavar="N",
+                   help="refuse a grid of more points than this (default 10000); the plan is sized before it is built")
     p.add_argument("--out", required=True, help="folder for stability.csv, eigenvalues.csv and the heatmaps")
     quiet_arg(p, "print only the files written (not the spectral radius of each point)")
     p.set_defaults(func=cmd_stability)

@@ -244,3 +244,16 @@ def test_stability_grid_points_are_changes_like_set():
         with pytest.raises(ValueError) as info:
             grid_points(load_scenario("msd"), parse_grid([text]))
         assert word in one_line(info)
+
+
+def test_stability_refuses_a_fault_layer_and_an_oversized_grid():
+    from drake_aic.analysis.stability import parse_grid, stability_map
+
+    with pytest.raises(ValueError) as info:
+        stability_map(load_scenario("msd", ["faults.response=safe_stop"]), {})
+    assert one_line(info).startswith("faults: the stability map linearizes the fault-free loop")
+    grid = parse_grid(["aic.tau_inv=" + ",".join(str(i) for i in range(1, 301)),
+                       "aic.kappa_mu=" + ",".join(str(i) for i in range(1, 301))])
+    with pytest.raises(ValueError) as info:  # sized before any of the 90,000 points is built
+        stability_map(load_scenario("msd"), grid)
+    assert "90,000" in one_line(info) and "--max-runs" in one_line(info)

@@ -520,10 +520,30 @@ def evaluate_points(jobs, *, workers: int = 1) -> list[tuple[dict, list[dict]]]:
         return list(pool.map(_evaluate_job, jobs, chunksize=max(1, len(jobs) // (4 * workers))))
 
 
-def stability_map(base: Scenario, grid: dict, *, workers: int = 1, eigenvalues: bool = False):
+def check_linearizable(scenario: Scenario) -> None:
+    """ValueError (one line) for a scenario the linearization cannot take: a fault layer
+    (injected faults, a response, the monitor) is events and thresholds, not a model."""
+    if scenario.has_fault_layer:
+        raise ValueError("faults: the stability map linearizes the fault-free loop, and this scenario has a fault layer "
+                         f"(injected: {len(scenario.faults.injected)}, response: {scenario.faults.response}, monitor: "
+                         f"{str(scenario.faults.monitor).lower()}); allowed: faults.injected: [], faults.response: none, "
+                         "faults.monitor: false")
+
+
+def stability_map(base: Scenario, grid: dict, *, workers: int = 1, eigenvalues: bool = False, max_runs: int | None = None):
     """A row per grid point (see :func:`evaluate`), in :func:`grid_points` order. With
-    ``eigenvalues=True``, returns (rows, eigenvalue rows with the point's row index)."""
+    ``eigenvalues=True``, returns (rows, eigenvalue rows with the point's row index).
+    The plan is sized before it is built (more than ``max_runs``, default 10,000 points,
+    is refused with the numbers), and a scenario with a fault layer is refused."""
+    from drake_aic.runs.sweep import check_plan_size, plan_size
+
+    check_linearizable(base)
+    if grid:
+        sizes = " × ".join(str(len(v)) for v in grid.values())
+        check_plan_size(plan_size(grid), max_runs, f"the map's grid {sizes}")
     jobs = grid_points(base, grid) if grid else [({}, validate(base))]
+    for _, scenario in jobs:
+        check_linearizable(scenario)
     results = evaluate_points(jobs, workers=workers)
     rows = [r for r, _ in results]
     if not eigenvalues:
