@@ -407,7 +407,8 @@ def option_cases():
     cases.append(Case("an unknown command", "options", argv=["fly"]))
     cases.append(Case("an unknown option", "options", argv=["simulate", "msd", "--out", "out", "--speed", "2"]))
     cases.append(Case("an unknown shipped scenario", "options", argv=["simulate", "ur5", "--out", "out"]))
-    cases.append(Case("simulate without --out", "options", argv=["simulate", "msd"]))
+    cases.append(Case("simulate without --out (the default out/msd)", "options", "ok",
+                      argv=["simulate", "msd", "--set", "run.duration=0.01", "--quiet"]))
     cases.append(Case("a run too large", "options", argv=["simulate", "msd", "--set", "run.duration=1e6", "--out", "out"]))
     cases.append(Case("sweep of a missing YAML file", "options", argv=["sweep", "missing.yaml", "--grid", "aic.tau_inv=1",
                                                                        "--out", "out"]))
