@@ -13,7 +13,7 @@ import warnings
 
 import numpy as np
 
-from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, LEARNABLE
+from drake_aic.aic.params import ACTION_BELIEFS, BLOCKS, LEARNABLE, PRECISION_UPDATES
 from drake_aic.config.scenario import CONTROLLERS, EFFECT_FIELDS, MOVED, PER_JOINT, PLANTS, TASKS, Scenario
 from drake_aic.runs.status import excerpt
 from drake_aic.plants.franka_effects import FRICTIONS, LIBFRANKA_MAX_CUTOFF_HZ, REFLECTED_INERTIAS, ROBOTS
@@ -66,6 +66,9 @@ def validate(s: Scenario) -> Scenario:
     unknown = set(s.learning.learn) - set(LEARNABLE)
     if unknown:
         raise ValueError(f"learning.learn: unknown entries {sorted(unknown)}; allowed: any of {list(LEARNABLE)}")
+    if s.learning.precision_update not in PRECISION_UPDATES:
+        raise ValueError(f"learning.precision_update: '{s.learning.precision_update}' is unknown; "
+                         f"allowed: {list(PRECISION_UPDATES)}")
 
     finite = np.isfinite
     _check("time_step", s.run.time_step, lambda v: finite(v) & (v > 0) & (v <= 0.1), "0 < time_step <= 0.1 s")
@@ -194,7 +197,7 @@ def _validate_uaic_mrac(s: Scenario) -> None:
 def _validate_arm_fields(s: Scenario) -> None:
     """The robot model's fields that the per-joint checks need (the rest: drake_aic.plants.arm_checks)."""
     from drake_aic.plants.arm import RobotModel, check_joint_names
-    from drake_aic.runs.targets import PICK_AND_PLACE, named_goals
+    from drake_aic.runs.targets import PICK_AND_PLACE_GOALS, STARTS, named_goals
 
     r = s.robot
     if r.plant == "arm":
@@ -204,12 +207,20 @@ def _validate_arm_fields(s: Scenario) -> None:
         check_joint_names(r.arm)
     elif r.arm != RobotModel():
         raise ValueError(f"robot.arm: set, but robot.plant is '{r.plant}'; allowed: robot.arm only with robot.plant: arm")
+    length = s.task.segment_length
+    if isinstance(length, bool) or not isinstance(length, (int, float)) or not (math.isfinite(length) and length > 0):
+        raise ValueError(f"task.segment_length: {length!r} is out of range; allowed: 0 < segment_length < inf (s)")
+    if s.task.start not in STARTS:
+        raise ValueError(f"task.start: '{s.task.start}' is unknown; allowed: {list(STARTS)}")
+    if s.task.start == "center" and "center" not in named_goals(s):
+        raise ValueError(f"task.start: 'center' needs a Center goal (the Panda's, or robot.arm.goals.center), which "
+                         f"robot.plant: {r.plant} lacks; allowed: task.start: home")
     if s.task.kind == "step":
         return
     if r.plant == "msd":
         raise ValueError(f"task.kind: '{s.task.kind}' needs robot.plant: panda or arm")
     goals = named_goals(s)
-    needed = sorted({g for _, g in PICK_AND_PLACE}) if s.task.kind == "pick_and_place" else []
+    needed = sorted(set(PICK_AND_PLACE_GOALS)) if s.task.kind == "pick_and_place" else []
     missing = [g for g in needed if g not in goals]
     if missing or not goals:
         raise ValueError(f"task.kind: '{s.task.kind}' needs the goals {missing or 'of robot.arm.goals'}, which "

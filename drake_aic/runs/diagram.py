@@ -69,7 +69,7 @@ from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_c
 
 from drake_aic.faults.sensor_faults import SensorFaults
 from drake_aic.runs.channels import ChannelLog
-from drake_aic.runs.targets import add_target_source
+from drake_aic.runs.targets import add_target_source, initial_position
 
 
 @dataclass
@@ -107,7 +107,7 @@ class AicDiagram:
         self.diagram.SetRandomContext(context, RandomGenerator(s.run.seed))
         plant = self.plant_ports.plant
         plant_context = plant.GetMyMutableContextFromRoot(context)
-        plant.SetPositions(plant_context, s.per_joint("robot.initial_position"))
+        plant.SetPositions(plant_context, initial_position(s))
         plant.SetVelocities(plant_context, s.per_joint("robot.initial_velocity"))
         if hasattr(self.plant_ports, "initialize"):
             self.plant_ports.initialize(context)
@@ -172,7 +172,7 @@ def add_plant(builder, scenario: Scenario, *, drawn: bool = False) -> PlantPorts
         from drake_aic.plants.arm import add_arm
 
         return add_arm(builder, scenario.robot.arm, time_step=scenario.run.time_step, payload_mass=scenario.robot.payload_mass,
-                       geometry="visual" if drawn else "none", initial_position=scenario.per_joint("robot.initial_position"))
+                       geometry="visual" if drawn else "none", initial_position=initial_position(scenario))
     from drake_aic.plants.panda import add_panda
 
     return add_panda(
@@ -191,7 +191,7 @@ def add_sensor_faults(builder, observation, scenario: Scenario):
             num_joints=s.num_joints,
             time_step=s.run.time_step,
             num_steps=s.num_steps,
-            initial_observation=np.concatenate([s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")]),
+            initial_observation=np.concatenate([initial_position(s), s.per_joint("robot.initial_velocity")]),
             seed=s.run.seed,
         ),
     )
@@ -227,7 +227,7 @@ def add_aic_controller(builder, scenario: Scenario, observation, target, sample_
     s = scenario
     # aic.initial_mu, initial_mu_prime empty: the initial state (so a default context of any
     # diagram holding this controller starts from the scenario's belief).
-    aic = dataclasses.replace(s.aic, initial_mu=s.aic.initial_mu or s.per_joint("robot.initial_position").tolist(),
+    aic = dataclasses.replace(s.aic, initial_mu=s.aic.initial_mu or initial_position(s).tolist(),
                               initial_mu_prime=s.aic.initial_mu_prime or s.per_joint("robot.initial_velocity").tolist())
     exclude = sample_rejected is not None and s.faults.response == "exclude"
     desired = _add_desired_state(builder, s.num_joints, target)
@@ -346,7 +346,7 @@ def _initialize_pid_integral(aic: AicDiagram, context):
         return
     target = aic.system("target")
     mu_d = target.get_output_port().Eval(target.GetMyContextFromRoot(context))
-    q0, v0 = s.per_joint("robot.initial_position"), s.per_joint("robot.initial_velocity")
+    q0, v0 = initial_position(s), s.per_joint("robot.initial_velocity")
     errors = fe.pid_limit_errors(q0, v0, mu_d)
     precisions = fe.Precisions(o=ki, o_prime=kp, mu=None, mu_prime=None)  # κ_a Σ⁻¹ with κ_a = 1
     first_command = s.per_joint("aic.initial_action") + s.run.time_step * fe.action_rate(errors, precisions, 1.0)
