@@ -63,9 +63,9 @@ from drake_aic.aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.aic.aic_controller import AicController
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
-from drake_aic.faults.fault_monitor import FaultMonitor
+from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, KINEMATIC_WINDOW, FaultMonitor
 from drake_aic.plants import PlantPorts
-from drake_aic.faults.safe_stop import SafeHold, safe_stop_check
+from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check
 
 from drake_aic.faults.sensor_faults import SensorFaults
 from drake_aic.runs.channels import ChannelLog
@@ -199,13 +199,16 @@ def add_sensor_faults(builder, observation, scenario: Scenario):
     return block
 
 
-def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_rejected):
-    """Adds ``fault_monitor`` (:class:`FaultMonitor`) on the estimator's prediction errors."""
+def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_rejected, observation):
+    """Adds ``fault_monitor`` (:class:`FaultMonitor`) on the estimator's prediction errors
+    and the observation the blocks receive (its kinematic residual)."""
     s = scenario
     monitor = builder.AddNamedSystem(
         "fault_monitor",
-        FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time),
+        FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time,
+                     kinematic_window=KINEMATIC_WINDOW, kinematic_threshold=KINEMATIC_THRESHOLD),
     )
+    builder.Connect(observation, monitor.GetInputPort("observation"))
     builder.Connect(estimator.GetOutputPort("prediction_errors"), monitor.GetInputPort("prediction_errors"))
     builder.Connect(precision, monitor.GetInputPort("sensory_precision"))
     builder.Connect(sample_rejected, monitor.GetInputPort("sample_rejected"))
@@ -235,7 +238,8 @@ def add_aic_controller(builder, scenario: Scenario, observation, target, sample_
     builder.Connect(desired, controller.get_input_port_desired_state())
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, s, controller, controller.GetOutputPort("sensory_precision"), sample_rejected)
+        monitor = add_fault_monitor(builder, s, controller, controller.GetOutputPort("sensory_precision"), sample_rejected,
+                                    observation)
         if exclude:
             builder.Connect(monitor.GetOutputPort("sensory_precision"), controller.GetInputPort("applied_precision"))
     return controller, monitor
@@ -324,7 +328,7 @@ def _add_uaic(builder, scenario: Scenario, observation, target, sample_rejected=
     estimator, controller, precision = add_unbiased_aic(builder, scenario, observation, desired)
     monitor = None
     if sample_rejected is not None:
-        monitor = add_fault_monitor(builder, scenario, estimator, precision, sample_rejected)
+        monitor = add_fault_monitor(builder, scenario, estimator, precision, sample_rejected, observation)
         if scenario.faults.response == "exclude":
             precision = monitor.GetOutputPort("sensory_precision")
     builder.Connect(precision, estimator.GetInputPort("sensory_precision"))
@@ -375,8 +379,14 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
             (:func:`drake_aic.viewer.scene.add_visualization`); None (the default) adds no
             viewer and no drawing systems.
         viewer: a :class:`drake_aic.viewer.scene.ViewerConfig` (default: its defaults).
+
+    ``scenario`` may also be a shipped scenario's name or a YAML file. Either way it goes
+    through the one validation first (:func:`drake_aic.config.loading.check_scenario`), so
+    a Scenario built or changed in code reaches Drake only when it is valid.
     """
-    s = scenario
+    from drake_aic.config.loading import check_scenario, load_scenario
+
+    s = load_scenario(scenario) if isinstance(scenario, str) else check_scenario(scenario, quiet=True)
     builder = DiagramBuilder()
     plant_ports = add_plant(builder, s, drawn=meshcat is not None)
     sensed = add_sensor(builder, plant_ports.state, s)
@@ -406,6 +416,9 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
         if monitor is not None:
             signals.update(
                 fault_residuals=monitor.GetOutputPort("residuals"),
+                kinematic_residuals=monitor.GetOutputPort("kinematic_residuals"),
+                kinematic_alarm=monitor.GetOutputPort("kinematic_alarm"),
+                channel_health=monitor.GetOutputPort("channel_health"),
                 sensor_health=monitor.GetOutputPort("sensor_health"),
                 fault_detections=monitor.GetOutputPort("detections"),
             )
@@ -416,7 +429,8 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
             builder.Connect(actuation, hold.GetInputPort("command"))
             builder.Connect(observation, hold.GetInputPort("observation"))
             builder.Connect(monitor.GetOutputPort("stop_requested"), hold.GetInputPort("stop_requested"))
-            builder.Connect(monitor.GetOutputPort("sensor_health"), hold.GetInputPort("sensor_health"))
+            # The hold damps on o' unless o' itself is suspect (the kinematic alarm cannot say which channel lies).
+            builder.Connect(monitor.GetOutputPort("channel_health"), hold.GetInputPort("sensor_health"))
             actuation = hold.GetOutputPort("actuation")
             signals["stop_requested"] = monitor.GetOutputPort("stop_requested")
         if s.controller == "aic":
@@ -471,4 +485,8 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
                      ghosts=ghosts if meshcat else {})
     if s.faults.response == "safe_stop":
         aic.stop_checks.append(safe_stop_check(diagram.GetSubsystemByName("fault_monitor")))
+    if s.faults.belief_limit_stop:
+        plant = plant_ports.plant
+        aic.stop_checks.append(belief_limit_check(signals["belief"], s.num_joints, plant.GetPositionLowerLimits(),
+                                                  plant.GetPositionUpperLimits()))
     return aic
