@@ -165,6 +165,10 @@ def cmd_diagram(args):
 
     scenario = _scenario(args)
     _as_user_error(check_out_file, args.out)
+    ext = os.path.splitext(args.out)[1].lower()
+    if ext not in (".dot", ".svg", ".png"):
+        raise UserError(f"--out: {excerpt(args.out, 60)} has {'no extension' if not ext else f'the extension {ext!r}, which is not supported'}; "
+                        "allowed: a file ending in .dot, .svg or .png")
     aic = build_diagram(scenario, loggers=False)
     try:
         written = _as_user_error(export_diagram, aic.diagram, args.out, max_depth=args.max_depth)
@@ -344,7 +348,7 @@ def cmd_bench(args):
                             "beside the file)")
         if not os.path.isfile(args.render):
             raise UserError(f"bench --render: no file {args.render}")
-        print(f"wrote {render_saved(args.render, args.report)}")
+        print(f"wrote {_as_user_error(render_saved, args.render, args.report)}")
         return 0
     if args.out is not None:
         _as_user_error(check_out_dir, args.out)
@@ -361,7 +365,7 @@ def cmd_stability(args):
     grid = _as_user_error(st.parse_grid, args.grid)
     _as_user_error(check_out_dir, args.out)
     workers = args.workers or os.cpu_count() or 1
-    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=workers, eigenvalues=True)
+    rows, eigen = _as_user_error(st.stability_map, base, grid, workers=workers, eigenvalues=True, max_runs=args.max_runs)
     written = st.write_table(rows, args.out) + st.write_table(eigen, args.out, "eigenvalues")
     maps = write_maps(rows, grid, args.out, title=_scenario_name(args.scenario))
     written += maps
@@ -484,6 +488,8 @@ def build_parser():
         help="values of one scenario field (repeat for more axes; the first two are the heatmap's)",
     )
     workers_arg(p, "processes for the linearizations")
+    p.add_argument("--max-runs", type=_positive, default=None, metavar="N",
+                   help="refuse a grid of more points than this (default 10000); the plan is sized before it is built")
     p.add_argument("--out", required=True, help="folder for stability.csv, eigenvalues.csv and the heatmaps")
     quiet_arg(p, "print only the files written (not the spectral radius of each point)")
     p.set_defaults(func=cmd_stability)

@@ -13,6 +13,7 @@ joint (times I), n elements give one value per joint (:meth:`Scenario.per_joint`
 YAML a plain scalar is accepted for a list field and read as a one-element list.
 """
 
+import contextvars
 import dataclasses
 import math
 from dataclasses import dataclass, field
@@ -161,6 +162,10 @@ class FaultsConfig:
         threshold: the residual thresholds [position, velocity].
         arm_time: s before the monitor may flag (the initial belief's transient).
         safe_stop_damping: N·s/m or N·m·s/rad, joint damping while held.
+        belief_limit_stop: end the run as ``fault_stopped`` when the belief μ of a joint
+            leaves the plant's joint limits (whatever the response: with ``none`` a fault
+            that drags the belief away still stops the run). controller: aic or uaic, on a
+            plant with joint limits (panda, arm).
     """
 
     injected: List[SensorFault] = field(default_factory=list)
@@ -170,6 +175,7 @@ class FaultsConfig:
     threshold: List[float] = _list(0.01, 0.05)
     arm_time: float = 1.0
     safe_stop_damping: List[float] = _list(5.0)
+    belief_limit_stop: bool = False
 
 
 @dataclass
@@ -193,6 +199,9 @@ class RunConfig:
     max_log_gib: float = 2.0
     seed: int = 0
 
+
+#: True while the typed loader builds a Scenario field by field (it is checked once whole).
+UNCHECKED = contextvars.ContextVar("drake_aic_scenario_unchecked", default=False)
 
 #: The groups of a Scenario, by field name.
 GROUPS = {
@@ -234,6 +243,15 @@ class Scenario:
     sensor: SensorConfig = field(default_factory=SensorConfig)
     faults: FaultsConfig = field(default_factory=FaultsConfig)
     run: RunConfig = field(default_factory=RunConfig)
+
+    def __post_init__(self):
+        # Scenario(...) and dataclasses.replace go through the one validation (numpy values
+        # become Python numbers and lists); the typed loader's own construction is checked
+        # once it is whole (drake_aic.config.loading.scenario_from_dict).
+        if not UNCHECKED.get():
+            from drake_aic.config.loading import check_scenario
+
+            check_scenario(self, in_place=True)
 
     # ------------------------------------------------------------------
     @property
@@ -298,7 +316,13 @@ class Scenario:
         (``aic=AicParams(...)``) applied, loaded again through the typed loader."""
         from drake_aic.config.loading import apply
 
-        return apply(dataclasses.replace(self, **groups) if groups else self, changes or {})
+        if groups:
+            token = UNCHECKED.set(True)
+            try:
+                base = dataclasses.replace(self, **groups)
+            finally:
+                UNCHECKED.reset(token)
+        return apply(base if groups else self, changes or {})
 
 
 def _per_joint_fields(*, presets: bool = False) -> tuple:
