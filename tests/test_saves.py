@@ -184,7 +184,9 @@ def _kill_at_random(folder, mode, sequence, rng, first):
         for signum in sequence:
             child.send_signal(signum)
             time.sleep(rng.uniform(0.0, 0.05))
-        child.wait(timeout=TIMEOUT)
+        # communicate, not wait: the child keeps printing "saved k" (and its traceback on the way
+        # out) into pipes nobody else reads; with wait a full pipe blocks the child for ever.
+        _, child.stderr_text = child.communicate(timeout=TIMEOUT)
     finally:
         if child.poll() is None:
             child.kill()
@@ -212,7 +214,7 @@ def test_the_signal_matrix_always_leaves_one_whole_run(tmp_path, mode):
         seen.add(summary["k"])
         if mode == "cli" and signal.SIGKILL not in sequence:
             # The signal that stopped it (two that arrive inside one C call are handled in number order).
-            assert child.returncode - 128 in sequence, (sequence, child.returncode, child.stderr.read()[-2000:])
+            assert child.returncode - 128 in sequence, (sequence, child.returncode, child.stderr_text[-2000:])
     assert len(seen) == len(sequences)  # every child saved at least once before its signals came
 
 
