@@ -133,7 +133,15 @@ def test_the_tables_come_from_one_frame_committed_together(tmp_path):
 # ----------------------------------------------------------------------------- the signal matrix
 CHILD = textwrap.dedent(
     """
-    import os, sys, numpy as np
+    import os, signal, sys, numpy as np
+    # A script started from a shell: SIGINT raises KeyboardInterrupt, SIGTERM kills, neither is
+    # blocked, whatever this process inherited from the test run that started it (the signal
+    # state before that is printed with "ready", for the failure message).
+    status = open("/proc/self/status").read() if os.path.exists("/proc/self/status") else ""
+    inherited = " ".join(l.replace(chr(9), "") for l in status.splitlines() if l.startswith(("SigBlk", "SigIgn")))
+    signal.signal(signal.SIGINT, signal.default_int_handler)
+    signal.signal(signal.SIGTERM, signal.SIG_DFL)
+    signal.pthread_sigmask(signal.SIG_UNBLOCK, {signal.SIGINT, signal.SIGTERM})
     from drake_aic.runs import outputs, signals
     folder, first, api = sys.argv[1], int(sys.argv[2]), sys.argv[3] == "api"
     size = 200_000  # a save takes a noticeable time (compression), so signals land inside it
@@ -146,13 +154,13 @@ CHILD = textwrap.dedent(
 
     if api:  # Run.save from a script: signals keep their usual meaning, the commit is shielded
         k = first
-        print("ready", flush=True)
+        print("ready", inherited, flush=True)
         while True:
             save(k)
             print("saved", k, flush=True)
             k += 1
     with signals.stop_on_signals() as received:  # as the command line does
-        print("ready", flush=True)
+        print("ready", inherited, flush=True)
         k = first
         while received() is None:
             save(k)
@@ -177,8 +185,10 @@ API_SEQUENCES = [[signal.SIGINT], [signal.SIGTERM], [signal.SIGINT, signal.SIGIN
 def _kill_at_random(folder, mode, sequence, rng, first):
     child = subprocess.Popen([sys.executable, "-c", CHILD, str(folder), str(first), mode], stdout=subprocess.PIPE,
                              stderr=subprocess.PIPE, text=True)
+    ready = ""
     try:
-        assert child.stdout.readline().strip() == "ready"
+        ready = child.stdout.readline().strip()
+        assert ready.startswith("ready"), ready
         assert child.stdout.readline().startswith("saved")  # one save done: the folder has a new run
         time.sleep(rng.uniform(0.0, 1.0))
         for signum in sequence:
@@ -191,7 +201,7 @@ def _kill_at_random(folder, mode, sequence, rng, first):
         if child.poll() is None:
             child.kill()
             child.wait()
-            pytest.fail(f"the child did not end within {TIMEOUT} s after {sequence}")
+            pytest.fail(f"the child did not end within {TIMEOUT} s after {sequence} (it inherited: {ready})")
     return child
 
 
