@@ -384,3 +384,33 @@ def test_belief_limit_stop_ends_a_run_whose_belief_leaves_the_joint_limits():
 def test_belief_limit_stop_is_refused_where_it_could_never_stop(overrides, word):
     with pytest.raises(ValueError, match=word):
         load_scenario("msd", overrides)
+
+
+ALL_NAN = ("faults.injected=[{kind: nan, channel: position, joints: [1, 2, 3, 4, 5, 6, 7], start: 0, duration: .inf, "
+           "magnitude: 0}, {kind: nan, channel: velocity, joints: [1, 2, 3, 4, 5, 6, 7], start: 0, duration: .inf, "
+           "magnitude: 0}]")
+
+
+def test_sensor_loss_stop_ends_a_run_whose_sensors_give_nothing():
+    """NaN on all 14 channels from t = 0 with response none: the belief holds the last valid
+    sample, so neither F nor the joint limits see anything and the run ends complete while the
+    arm moves; faults.sensor_loss_stop ends it as fault_stopped once a channel has given no
+    valid sample for that long, and an intermittent dropout (every other sample kept on
+    average) does not trip it."""
+    blind = simulate(load_scenario("panda", ["run.duration=0.4", ALL_NAN]))
+    assert blind.summary["status"] == "complete"
+    run = simulate(load_scenario("panda", ["run.duration=0.4", ALL_NAN, "faults.sensor_loss_stop=0.1"]))
+    assert run.summary["status"] == "fault_stopped", run.summary
+    assert "joint 1 position (o)" in run.summary["message"] and "sensor_loss_stop" in run.summary["message"]
+    assert run.data["t"][-1] == pytest.approx(0.1, abs=2e-3)
+    dropout = ("faults.injected=[{kind: dropout, channel: position, joints: [1], start: 0, duration: .inf, "
+               "magnitude: 0.5}]")
+    assert simulate(load_scenario("panda", ["run.duration=0.4", dropout, "faults.sensor_loss_stop=0.05"])
+                    ).summary["status"] == "complete"
+
+
+def test_sensor_loss_stop_is_checked():
+    with pytest.raises(ValueError, match=r"faults.sensor_loss_stop: .*allowed: 0 < sensor_loss_stop"):
+        load_scenario("panda", ["faults.sensor_loss_stop=0"])
+    with pytest.warns(UserWarning, match="faults.sensor_loss_stop: 0.1 s has no effect"):
+        load_scenario("panda", ["faults.sensor_loss_stop=0.1"])

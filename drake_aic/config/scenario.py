@@ -166,6 +166,11 @@ class FaultsConfig:
             leaves the plant's joint limits (whatever the response: with ``none`` a fault
             that drags the belief away still stops the run). controller: aic or uaic, on a
             plant with joint limits (panda, arm).
+        sensor_loss_stop: s; end the run as ``fault_stopped`` once a sensor channel has
+            given no valid sample (each one rejected: non-finite, or lost to a dropout)
+            for this long, whatever the response (a blind joint is not controlled: the
+            belief holds the last valid sample while the arm moves). ``.inf``: never.
+            Needs the fault layer (faults injected or ``monitor: true``).
     """
 
     injected: List[SensorFault] = field(default_factory=list)
@@ -176,6 +181,7 @@ class FaultsConfig:
     arm_time: float = 1.0
     safe_stop_damping: List[float] = _list(5.0)
     belief_limit_stop: bool = False
+    sensor_loss_stop: float = math.inf
 
 
 @dataclass

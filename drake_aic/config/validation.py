@@ -427,6 +427,13 @@ def _validate_faults(s: Scenario) -> None:
         if not allowed[0]:
             raise ValueError(f"{name}.magnitude: {m} is out of range for kind {f.kind}; allowed: {allowed[1]}")
     _validate_fault_overlaps(s)
+    loss = s.faults.sensor_loss_stop
+    if not (isinstance(loss, (int, float)) and not isinstance(loss, bool) and loss > 0):
+        raise ValueError(f"faults.sensor_loss_stop: {excerpt(loss)} is out of range; allowed: 0 < sensor_loss_stop <= .inf s "
+                         "(.inf: never stop for a lost sensor)")
+    if math.isfinite(loss) and not s.has_fault_layer:
+        _warn(f"faults.sensor_loss_stop: {loss:g} s has no effect: samples are rejected (held) only by the fault layer "
+              "(faults.injected, or faults.monitor: true); without it a non-finite sample ends the run as diverged")
     if s.faults.belief_limit_stop:
         if s.controller not in ("aic", "uaic"):
             raise ValueError(f"faults.belief_limit_stop: needs a belief (controller: aic or uaic), got controller "

@@ -102,3 +102,33 @@ def belief_limit_check(belief, num_joints: int, lower, upper):
         )
 
     return check
+
+
+def sensor_loss_check(sample_rejected, num_joints: int, duration: float, time_step: float):
+    """A stop check for ``AicDiagram.stop_checks`` (``faults.sensor_loss_stop``): status
+    ``fault_stopped`` once a channel of [o; o'] (the output port ``sample_rejected`` of
+    :class:`~drake_aic.faults.sensor_faults.SensorFaults`, 1 where the sample was rejected
+    and the last valid one held) has been rejected at every step for ``duration`` seconds.
+    A channel that gives nothing for that long is a lost sensor: its joint is driven blind."""
+    n = int(num_joints)
+    labels = [f"joint {j + 1} position (o)" for j in range(n)] + [f"joint {j + 1} velocity (o')" for j in range(n)]
+    system = sample_rejected.get_system()
+    since = np.full(2 * n, np.nan)  # time of the first rejected sample of the current run of rejections
+    tolerance = 0.5 * float(time_step)
+
+    def check(root_context):
+        t = root_context.get_time()
+        rejected = sample_rejected.Eval(system.GetMyContextFromRoot(root_context)) > 0.5
+        since[~rejected] = np.nan
+        since[rejected & np.isnan(since)] = t
+        lost = np.flatnonzero(rejected & (t - since >= duration - tolerance))
+        if len(lost) == 0:
+            return None
+        c = int(lost[0])
+        return StopRequest(
+            "fault_stopped",
+            f"sensor lost: {labels[c]} gave no valid sample from t = {since[c]:.3f} s to t = {t:.3f} s "
+            f"(faults.sensor_loss_stop: {duration:g} s)",
+        )
+
+    return check

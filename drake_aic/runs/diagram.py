@@ -41,6 +41,7 @@ block between the controller and the plant.
 """
 
 import dataclasses
+import math
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -65,7 +66,7 @@ from drake_aic.aic.aic_controller import AicController
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
 from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, KINEMATIC_WINDOW, FaultMonitor
 from drake_aic.plants import PlantPorts
-from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check
+from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check, sensor_loss_check
 
 from drake_aic.faults.sensor_faults import SensorFaults
 from drake_aic.runs.channels import ChannelLog
@@ -485,6 +486,9 @@ def build_diagram(scenario: Scenario, *, loggers: bool = True, meshcat=None, vie
                      ghosts=ghosts if meshcat else {})
     if s.faults.response == "safe_stop":
         aic.stop_checks.append(safe_stop_check(diagram.GetSubsystemByName("fault_monitor")))
+    if math.isfinite(s.faults.sensor_loss_stop) and "sample_rejected" in signals:
+        aic.stop_checks.append(sensor_loss_check(signals["sample_rejected"], s.num_joints, s.faults.sensor_loss_stop,
+                                                 s.run.time_step))
     if s.faults.belief_limit_stop:
         plant = plant_ports.plant
         aic.stop_checks.append(belief_limit_check(signals["belief"], s.num_joints, plant.GetPositionLowerLimits(),
