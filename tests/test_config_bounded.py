@@ -221,6 +221,12 @@ def test_action_limit_without_the_aic_warns_unless_the_plant_enforces_it():
         warnings.simplefilter("error")
         load_scenario("panda", ["controller=pid"])  # the torque limiter clips at the same limits
         load_scenario("msd")
+        for arm in ("panda_urdf", "ur10", "twodofs"):  # the arm's stated effort limits, or no action_limit
+            for controller in ("pid", "uaic"):
+                load_scenario(arm, [f"controller={controller}"])
+        load_scenario("panda_urdf", ["controller=mrac"])  # (the MRAC's preset is for 7 joints)
+    with pytest.warns(ScenarioWarning, match="aic.action_limit"):
+        load_scenario("panda_urdf", ["controller=pid", "aic.action_limit=50"])
 
 
 def test_overlapping_faults_on_one_channel_are_refused():

@@ -291,7 +291,13 @@ def _check_contradictions(s: Scenario) -> None:
             _warn(f"{_D(rate)}: {rates.tolist()} has no effect: {what} is not in learning.learn ({s.learning.learn})")
     if s.controller not in ("aic",):
         limit = s.per_joint("aic.action_limit")
-        enforced = s.robot.plant == "panda" and np.array_equal(limit, _panda_effort_limits())
+        # The torque limiter clips every command at the plant's effort limits: an action_limit
+        # equal to them is enforced whatever the controller (the arm's limits as stated in
+        # robot.arm.effort_limits; the model's own are not read here).
+        effort = (_panda_effort_limits() if s.robot.plant == "panda" else
+                  np.broadcast_to(np.asarray(s.robot.arm.effort_limits, float), limit.shape)
+                  if s.robot.plant == "arm" and len(s.robot.arm.effort_limits) in (1, s.num_joints) else None)
+        enforced = effort is not None and np.array_equal(limit, effort)
         if np.any(np.isfinite(limit)) and not enforced:
             _warn(f"aic.action_limit: {excerpt(s.aic.action_limit)} has no effect: controller '{s.controller}' does not "
                   "clip to it (only controller: aic does; the torque may exceed it)")

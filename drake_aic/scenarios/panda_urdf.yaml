@@ -11,6 +11,7 @@ robot:
     joints: [panda_joint1, panda_joint2, panda_joint3, panda_joint4, panda_joint5, panda_joint6, panda_joint7]
     base: panda_link0
     srdf: package://example-robot-data/robots/panda_description/srdf/panda.srdf
+    effort_limits: [87.0, 87.0, 87.0, 87.0, 12.0, 12.0, 12.0]   # N·m, Franka's (the URDF's own values, stated)
     torque_rate_limit: 1000.0        # N·m/s, Franka's
     payload_frame: panda_link8       # the flange; the payload sits at the hand's TCP
     payload_offset: [0.0, 0.0, 0.1034]
