@@ -43,7 +43,6 @@ independent runs share the workers (the searches' runs have priority).
 from __future__ import annotations
 
 import math
-import os
 import threading
 import time
 from dataclasses import dataclass
@@ -172,68 +171,32 @@ class Jobs:
 
 class RunStore:
     """The runs of an earlier, interrupted or finished ``reproduce panda`` in ``folder``, read
-    back instead of simulated again: ``<key>.json`` (the worker's row without its arrays) and,
-    for a kept run, ``<key>.npz`` (its arrays). The key is :func:`~drake_aic.runs.sweep.run_id`
-    (the resolved scenario and the package version); the folder also records a digest of the
-    package's source, and a store written by other code is emptied, with a note, before use."""
+    back instead of simulated again (:class:`drake_aic.runs.store.RunStore`, stamped with the
+    package's source digest): ``<key>.json`` (the worker's row without its arrays) and, for a
+    kept run, ``<key>.npz``. The key is :func:`~drake_aic.runs.sweep.run_id` (``-keep`` for a
+    kept run)."""
 
     def __init__(self, folder: str):
-        import hashlib
-        import pathlib
-        import shutil
-        import sys
+        from drake_aic.runs.store import RunStore as Store
 
-        root = pathlib.Path(__file__).resolve().parents[1]
-        digest = hashlib.sha256()
-        for path in sorted(root.rglob("*.py")):
-            digest.update(str(path.relative_to(root)).encode() + b"\0" + path.read_bytes())
-        self.code = digest.hexdigest()[:16]
-        self.folder = folder
-        stamp = os.path.join(folder, "code.txt")
-        if os.path.isdir(folder):
-            old = open(stamp).read().strip() if os.path.isfile(stamp) else None
-            if old != self.code:
-                print(f"note: {folder} holds runs of other code ({old}); they are deleted and run again", file=sys.stderr)
-                shutil.rmtree(folder)
-        os.makedirs(folder, exist_ok=True)
-        if not os.path.isfile(stamp):
-            with open(stamp, "w") as f:
-                f.write(self.code + "\n")
-
-    def _path(self, job, ext: str) -> str:
-        return os.path.join(self.folder, job["key"] + ext)
+        self._store = Store(folder, code_stamp=True, required=("status", "message", "wall_time", "metrics"))
+        self.folder, self.code = folder, self._store.code
 
     def save(self, job, row: dict) -> None:
-        from drake_aic.runs.outputs import save_npz, write_json
-
-        if job["keep"] and row.get("data") is not None:
-            save_npz(self._path(job, ".npz"), row["data"])  # first: a row on disk always has its arrays
-        write_json(self._path(job, ".json"), {k: v for k, v in row.items() if k != "data"})
+        keep = job["keep"] and row.get("data") is not None
+        self._store.put(job["key"], {k: v for k, v in row.items() if k != "data"}, row["data"] if keep else None)
 
     def load(self, job) -> dict | None:
-        import json
-
-        path = self._path(job, ".json")
-        if not os.path.isfile(path):
+        row = self._store.get(job["key"])
+        if row is None:
             return None
-        with open(path) as f:
-            row = _restore(json.load(f))
         row["data"] = None
         if job["keep"] and row["status"] != "error":
-            if not os.path.isfile(self._path(job, ".npz")):
+            kept = self._store.get(job["key"], arrays=True)
+            if kept is None:
                 return None
-            with np.load(self._path(job, ".npz")) as z:
-                row["data"] = {k: z[k] for k in z.files}
+            row["data"] = kept["data"]
         return row
-
-
-def _restore(x):
-    """json_safe's inverse for numbers: the strings "inf", "-inf" and "nan" are floats again."""
-    if isinstance(x, dict):
-        return {k: _restore(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_restore(v) for v in x]
-    return float(x) if x in ("inf", "-inf", "nan") else x
 
 
 def _label(changes: dict) -> str:
