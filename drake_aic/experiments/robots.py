@@ -8,6 +8,8 @@ gains), a step and a two-goal schedule per arm, and one free scale per controlle
 * **AIC, no learning**: κ_a = c × the Panda's κ_a (the one gain that meets the arm's
   inertia; the belief's κ_μ, Σ_μ⁻¹, τ⁻¹ and the precisions stay the Panda's);
 * **AIC, learning** τ⁻¹, Σ_o⁻¹ and Σ_o'⁻¹ at the rates ``reproduce panda`` chose, the same c;
+* **u-AIC** and **MRAC** (``controller: uaic``, ``mrac``): every gain of the published
+  preset × c, as in Table III of ``reproduce panda``;
 * **Drake's PidController**, kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω (all three poles
   of M_jj s³ + kd s² + kp s + ki at −ω, M the arm's mass matrix at its home pose);
 * **Drake's InverseDynamicsController**, kp = 3ω², ki = ω³, kd = 3ω (accelerations).
@@ -17,14 +19,13 @@ MAE equals the plan's ``target_ratio`` × the step's mean initial error; each co
 then runs the two-goal schedule at the scale it found. Every run goes to the sweep runner
 (:class:`~drake_aic.runs.sweep.Runner`) through :class:`Store`, which writes each run's
 numbers to ``<out>/runs/<id>.json`` as it finishes: a study stopped and started again runs
-only what is missing. The AIC rows also get the spectral radius of the closed loop at
-their goals (:func:`drake_aic.analysis.stability.linearize_scenario`; Drake's PID and
+only what is missing. The AIC, u-AIC and MRAC rows also get the spectral radius of the closed loop at
+their goals (the MRAC's with its adaptation frozen) (:func:`drake_aic.analysis.stability.linearize_scenario`; Drake's PID and
 computed-torque loops have continuous state, outside that analysis).
 The screenshots (one per arm, :func:`screenshot`) and the linearizations are made in this
 process while the workers run the searches; :mod:`drake_aic.experiments.robots_report` writes the report.
 """
 
-import json
 import math
 import os
 import threading
@@ -37,11 +38,13 @@ import numpy as np
 from drake_aic.experiments.plans import load_plan
 
 PLAN = load_plan("robots")
-CONTROLLERS = ("panda_gains", "aic", "aic_learn", "pid", "idc")
+CONTROLLERS = ("panda_gains", "aic", "aic_learn", "uaic", "mrac", "pid", "idc")
 LABELS = {
     "panda_gains": "AIC, the Panda's gains",
     "aic": "AIC, no learning",
     "aic_learn": "AIC, learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹",
+    "uaic": "u-AIC (Baioumy et al.)",
+    "mrac": "MRAC (Pezzato et al.)",
     "pid": "Drake PidController",
     "idc": "Drake InverseDynamicsController",
 }
@@ -58,65 +61,50 @@ def measure(run) -> dict:
 # ---------------------------------------------------------------------------- the runs
 class Store:
     """Runs scenarios on a :class:`~drake_aic.runs.sweep.Runner`, each one once: its row is
-    kept in ``folder/<run id>.json`` (written atomically as it finishes) and read back instead
-    of running again."""
+    kept in ``folder/<run id>.json`` (:class:`drake_aic.runs.store.RunStore`, written
+    atomically as it finishes; a row that cannot be read back is run again) and read back
+    instead of running again."""
 
     def __init__(self, runner, folder: str):
+        from drake_aic.runs.store import RunStore
+
         self.runner, self.folder = runner, folder
-        os.makedirs(folder, exist_ok=True)
+        self._store = RunStore(folder, required=("id", "status", "message", "wall_time", "metrics"))
         self._lock = threading.Lock()
-        self._earlier = {os.path.join(folder, name) for name in os.listdir(folder) if name.endswith(".json")}
         self._seen: set = set()
         self.ran = self.reused = 0  # runs simulated now; runs an earlier start of the study left in the folder
         self.cpu = 0.0
 
-    def _path(self, scenario) -> str:
-        from drake_aic.runs.sweep import run_id
-
-        return os.path.join(self.folder, f"{run_id(scenario)}.json")
-
     def run(self, scenarios, priority: int = 0) -> list[dict]:
         """The rows (``id``, ``status``, ``message``, ``metrics``, ``wall_time``) of ``scenarios``, in order."""
-        from drake_aic.config import json_safe
-        from drake_aic.runs.outputs import write_atomic
+        from drake_aic.runs.sweep import run_id
 
         rows, todo = {}, []
         for s in scenarios:
-            path = self._path(s)
-            if path in rows:
+            key = run_id(s)
+            if key in rows or key in dict(todo):
                 continue
-            if os.path.exists(path):
-                with open(path) as f:
-                    rows[path] = _floats(json.load(f))
+            row = self._store.get(key)
+            if row is not None:
+                rows[key] = row
                 with self._lock:
-                    if path in self._earlier and path not in self._seen:
+                    if key in self._store.earlier and key not in self._seen:
                         self.reused += 1
-                    self._seen.add(path)
+                    self._seen.add(key)
             else:
-                todo.append((path, s))
-        futures = [(path, self.runner.submit(s, measure=measure, priority=priority)) for path, s in todo]
-        for path, future in futures:
+                todo.append((key, s))
+        futures = [(key, self.runner.submit(s, measure=measure, priority=priority)) for key, s in todo]
+        for key, future in futures:
             row = future.result()
             record = {k: row[k] for k in ("id", "status", "message", "wall_time", "metrics")}
-
-            def write(tmp, record=record):
-                with open(tmp, "w") as f:
-                    json.dump(json_safe(record), f)
-
-            write_atomic(path, write)
+            self._store.put(key, record)
             with self._lock:
-                if path not in self._seen:
+                if key not in self._seen:
                     self.ran += 1
                     self.cpu += row["wall_time"]
-                self._seen.add(path)
-            rows[path] = _floats(record)
-        return [rows[self._path(s)] for s in scenarios]
-
-
-def _floats(record: dict) -> dict:
-    """A stored row with json_safe's "inf"/"nan" strings made floats again."""
-    metrics = {k: float(v) if v in ("inf", "-inf", "nan") else v for k, v in record["metrics"].items()}
-    return {**record, "metrics": metrics}
+                self._seen.add(key)
+            rows[key] = record
+        return [rows[run_id(s)] for s in scenarios]
 
 
 def _mae(row) -> float:
@@ -162,11 +150,31 @@ def tunings(base, m_diag) -> dict:
     def floats(v):
         return [float(x) for x in v]
 
+    from drake_aic.experiments.panda import MRAC_GAIN_FIELDS, _g
+
+    uaic, mrac = base.uaic.resolved(), base.mrac.resolved()
+    mrac_gains = [name for name in MRAC_GAIN_FIELDS if name not in ("omega", "zeta", "l1", "l2")]
+
+    def scaled(group, params, names, c):
+        def gain(name):
+            values = np.asarray(getattr(params, name), float)
+            if group == "mrac" and values.size not in (1, base.num_joints):  # the Panda's per-joint gains
+                values = np.median(values, keepdims=True)
+            return floats(c * values)
+
+        return {f"{group}.{name}": gain(name) for name in names}
+
     rules = {
         "aic": ("c", "κ_a = c × the Panda's κ_a; the belief's gains and the precisions the Panda's",
                 lambda c: {"aic.kappa_a": floats(c * kappa_a)}),
         "aic_learn": ("c", "as the AIC without learning, learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹",
                       lambda c: {"aic.kappa_a": floats(c * kappa_a), **learning_changes()}),
+        "uaic": ("c", f"K_p = c·{_g(uaic.kp)}, K_d = c·{_g(uaic.kd)}, K_i = c·{_g(uaic.ki)}, the published "
+                 f"preset {uaic.preset} (its estimator as published)",
+                 lambda c: {"controller": "uaic", **scaled("uaic", uaic, ("kp", "kd", "ki"), c)}),
+        "mrac": ("c", f"α1, α2 and every adaptation gain × c, the published preset {mrac.preset} (ω, ζ as published; "
+                 f"on an arm without 7 joints each gain is the median of the preset's 7)",
+                 lambda c: {"controller": "mrac", **scaled("mrac", mrac, mrac_gains, c)}),
         "pid": ("ω (rad/s)", "kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω (M at the home pose)",
                 lambda w: {"controller": "pid", "gains.kp": floats(3 * m_diag * w**2),
                            "gains.ki": floats(m_diag * w**3), "gains.kd": floats(3 * m_diag * w)}),
@@ -287,7 +295,7 @@ def spectral_radii(scenarios: dict) -> dict:
     from drake_aic.config import ScenarioWarning
 
     out = {}
-    for name in ("panda_gains", "aic", "aic_learn"):
+    for name in ("panda_gains", "aic", "aic_learn", "uaic", "mrac"):
         for task, s in scenarios[name].items():
             with warnings.catch_warnings():  # the frozen learner leaves the learning rates unused, as it should
                 warnings.simplefilter("ignore", ScenarioWarning)

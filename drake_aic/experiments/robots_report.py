@@ -22,7 +22,7 @@ RUNS_FILE = "robots_runs"
 TRACES_FILE = "robots_traces.json"  # each row's error against time (the figures), keyed arm/controller/task
 RUN_FILE = "robots_run.json"  # the study itself: arms, quick, run counts, times, screenshots
 FIGURES = {"step": "robots_step.png", "schedule": "robots_schedule.png"}
-COLOURS = {"panda_gains": "0.45", "aic": "tab:blue", "aic_learn": "tab:green", "pid": "tab:red", "idc": "tab:purple"}
+COLOURS = {"panda_gains": "0.45", "aic": "tab:blue", "aic_learn": "tab:green", "uaic": "tab:orange", "mrac": "tab:brown", "pid": "tab:red", "idc": "tab:purple"}
 TASKS = ("step", "schedule")
 
 

@@ -1,5 +1,5 @@
 # The per-robot study (drake-aic reproduce robots --out docs/robots): every shipped arm under
-# the AIC without and with learning, Drake's PidController and its InverseDynamicsController,
+# the AIC without and with learning, the u-AIC, the MRAC, Drake's PidController and its InverseDynamicsController,
 # on a step and a two-goal schedule. Every scenario starts from the arm's shipped
 # drake_aic/scenarios/<arm>.yaml (the AIC at the Panda's gains); the mappings are typed changes (dotted fields).
 
@@ -28,6 +28,8 @@ max_search_steps: 3       # evaluations after the two bracket ends
 search:
   aic: {lo: 0.001, hi: 10.0}       # c: κ_a = c × the Panda's κ_a, everything else the Panda's
   aic_learn: {lo: 0.001, hi: 10.0} # the same c, learning τ⁻¹, Σ_o⁻¹, Σ_o'⁻¹ at reproduce panda's rates
+  uaic: {lo: 0.001, hi: 10.0}      # c: the u-AIC's K_p, K_d, K_i × c (its published franka_dev gains at c = 1)
+  mrac: {lo: 0.01, hi: 10.0}       # c: the MRAC's α1, α2 and adaptation gains × c (published at c = 1)
   pid: {lo: 0.25, hi: 16.0}        # ω (rad/s): kp = 3 M_jj ω², ki = M_jj ω³, kd = 3 M_jj ω
   idc: {lo: 0.25, hi: 16.0}        # ω (rad/s): kp = 3 ω², ki = ω³, kd = 3 ω (computed torque)
 
