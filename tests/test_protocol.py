@@ -120,3 +120,14 @@ def test_quick_study_resumes_without_rerunning(quick):
     assert main(["reproduce", "protocol", "--quick", "--workers", "1", "--out", str(quick)]) == 0
     after = {p.name: p.stat().st_mtime_ns for p in (quick / "sweep" / "runs").iterdir()}
     assert sorted(after) == before and after == mtimes  # every run was found on disk
+
+
+def test_the_ros_gains_are_a_shipped_scenario_equal_to_the_plans_robot():
+    """``panda_ros`` (the baseline's ROS per-joint precisions, a named option anyone can load)
+    is the panda scenario with the protocol plan's ``ros_gains`` changes, no more."""
+    from drake_aic.config import apply, load_scenario
+    from drake_aic.experiments.protocol import PLAN
+
+    ros = load_scenario("panda_ros")
+    assert ros.resolved() == apply(load_scenario("panda"), PLAN["robots"]["ros_gains"]).resolved()
+    assert ros.per_joint("aic.sigma_o_inv")[4:] == pytest.approx([0.15, 0.075, 0.015])
