@@ -110,9 +110,18 @@ def controls(table, reading) -> list[dict]:
         row["fixed_vs_learned"] = m["fixed"] / m["learned"] - 1
         row["ramp_vs_learned"] = m["ramp"] / m["learned"] - 1
         tol = PLAN["clock_tolerance"]
-        gaps = [abs(g) for g in (row["fixed_vs_learned"], row["ramp_vs_learned"]) if math.isfinite(g)]
-        # A verdict needs a control that ran: "clock" when every control that ran is within tol.
-        row["verdict"] = "not run" if not gaps else ("clock" if max(gaps) <= tol else "not a clock")
+        fixed, ramp_gap = (abs(g) for g in (row["fixed_vs_learned"], row["ramp_vs_learned"]))
+        # "clock" needs both controls within tol; one control that departs is enough for "not a
+        # clock"; the ramp alone within tol (the fixed control not run) is "clock by the ramp only".
+        ran = [g for g in (fixed, ramp_gap) if math.isfinite(g)]
+        if not ran:
+            row["verdict"] = "not run"
+        elif max(ran) > tol:
+            row["verdict"] = "not a clock"
+        elif len(ran) == 2:
+            row["verdict"] = "clock"
+        else:
+            row["verdict"] = "clock by the ramp only" if math.isfinite(ramp_gap) else "clock by the fixed gains only"
         row["clock"] = row["verdict"] == "clock"
         rows.append(row)
     return rows
@@ -215,6 +224,13 @@ def facts(table, run) -> dict:
     control_rows = {n: controls(table, r) for n, r in zip(names, readings)}
     clock = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "clock"]
     adaptive = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "not a clock"]
+    partial = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"].startswith("clock by")]
+    tol = PLAN["clock_tolerance"]
+    fixed_readings = [n for n in names if any(math.isfinite(r["mae_mu"]["fixed"]) for r in control_rows[n])]
+    fixed_as_well = [f"{r['case']}, {n}" for n in fixed_readings for r in control_rows[n]
+                     if math.isfinite(r["fixed_vs_learned"]) and abs(r["fixed_vs_learned"]) <= tol]
+    fixed_worse = [f"{r['case']}, {n}" for n in fixed_readings for r in control_rows[n]
+                   if math.isfinite(r["fixed_vs_learned"]) and abs(r["fixed_vs_learned"]) > tol]
     shares = [max(r["error_share_o"], r["error_share_o_prime"]) for n in names for r in control_rows[n]
               if r["verdict"] != "not run"]
     m = run["stability"]["mass_diagonal"]
@@ -225,10 +241,11 @@ def facts(table, run) -> dict:
         "consistent": [_name((s["segment_length"], s["start"])) for s in scores if s["consistent"]],
         "readings": names,
         "cases": {n: case_tables(table, r) for n, r in zip(names, readings)},
-        "controls": control_rows, "clock_cases": clock, "adaptive_cases": adaptive,
+        "controls": control_rows, "clock_cases": clock, "adaptive_cases": adaptive, "partial_cases": partial,
+        "fixed_readings": fixed_readings, "fixed_as_well": fixed_as_well, "fixed_worse": fixed_worse,
         "fixed_ran": any(math.isfinite(r["mae_mu"]["fixed"]) for n in names for r in control_rows[n]),
         "readings_run": [_name((x["segment_length"], x["start"])) for x in scores],
-        "control_cases": len(clock) + len(adaptive), "max_share": _nanmax(shares),
+        "control_cases": len(clock) + len(adaptive) + len(partial), "max_share": _nanmax(shares),
         "noise": {n: noise_levels(table, r) for n, r in zip(names, readings)},
         "held_out": held_out(table, baseline),
         "robots": {n: robot_tables(table, r) for n, r in zip(names, readings)},

@@ -3,7 +3,7 @@
 The prose lives in ``drake_aic/experiments/templates/*.md``; the experiment modules
 compute the numbers and the facts a sentence depends on (booleans, counts, lists) and
 pass them in. Formatting filters: ``g`` (``{:g}``), ``fmt(spec)`` (``format(x, spec)``,
-∞ for infinity, — for a missing value), ``gset`` (``{0.5, 1}``), ``gjoin`` (``0.5, 1``), ``time`` (a settling time).
+∞ for infinity, — for a missing value: None or NaN), ``gset`` (``{0.5, 1}``), ``gjoin`` (``0.5, 1``), ``time`` (a settling time).
 A placeholder the code does not fill is an error, not a blank. Another package's templates
 (``drake_aic/bench/templates``) use the same filters through :func:`environment`.
 """
@@ -20,7 +20,7 @@ def _inf(x):
 
 
 def _fmt(x, spec=".3f"):
-    if x is None:
+    if x is None or (isinstance(x, float) and math.isnan(x)):
         return "—"
     return "∞" if _inf(x) else format(x, spec)
 
