@@ -24,6 +24,10 @@ from drake_aic.runs.sweep import simulate_many  # noqa: E402
 
 RESPONSES = ("none", "exclude", "safe_stop")
 SEEDS = range(20)
+# The u-AIC's F thresholds are set like the AIC's were, from fault-free runs: the margin ×
+# the largest residual after arm_time over seeds kept apart from the 20 counted above.
+CALIBRATION_SEEDS = range(100, 105)
+CALIBRATION_MARGIN = 2.0
 RECOVERY_BAND = 0.01  # m or rad: recovered once q stays this close to the fault-free run
 # Per plant: run length, fault window, faulted joint, magnitudes, PID baseline settings.
 PLANTS = {
@@ -77,21 +81,39 @@ def _fault(plant, kind, channel):
     return dataclasses.asdict(fault)
 
 
-def _uaic(plant):
+def _uaic(plant, threshold=None):
     """The u-AIC of one plant, as a Scenario: the published ``franka_dev`` preset, the plant's
-    shipped sensor noise, the same monitor settings as the AIC's."""
-    return load_scenario(plant, changes={"controller": "uaic"})
+    shipped sensor noise, the AIC's monitor settings but F's thresholds ``threshold``
+    ([position, velocity], from :func:`calibrate_uaic`; None: the AIC's)."""
+    changes = {"controller": "uaic", **({"faults.threshold": [float(x) for x in threshold]} if threshold else {})}
+    return load_scenario(plant, changes=changes)
+
+
+def calibrate_uaic(plant, runner) -> list[float]:
+    """F's [position, velocity] thresholds for the u-AIC on ``plant``: ``CALIBRATION_MARGIN`` ×
+    the largest residual after ``arm_time`` over the fault-free ``CALIBRATION_SEEDS`` runs,
+    never below the AIC's. The u-AIC's prediction errors are of another scale than the AIC's:
+    its velocity belief lags the arm at a goal step (its PID kicks; on the Panda its published
+    gains reach joint 6's effort limit at the 6 s switch), so the AIC's thresholds flag
+    every fault-free run there (and ``safe_stop`` holds an arm that has no fault)."""
+    runs = simulate_many([_base(plant, _uaic(plant), {"faults.monitor": True, "run.seed": s}) for s in CALIBRATION_SEEDS],
+                         keep=("t", "fault_residuals"), runner=runner)
+    scenario = runs[0].scenario
+    n, armed = scenario.num_joints, runs[0].data["t"] >= scenario.faults.arm_time
+    worst = np.max([r.data["fault_residuals"][:, armed].max(axis=1) for r in runs], axis=0)
+    return [max(float(CALIBRATION_MARGIN * worst[:n].max()), scenario.faults.threshold[0]),
+            max(float(CALIBRATION_MARGIN * worst[n:].max()), scenario.faults.threshold[1])]
 
 
 #: The controllers and responses of every fault: label suffix → (controller, response).
 ROWS = {**{r: ("aic", r) for r in RESPONSES}, **{f"uaic {r}": ("uaic", r) for r in RESPONSES}, "pid": ("pid", "none")}
 
 
-def cases(plant):
+def cases(plant, uaic_threshold=None):
     """(label, scenario) of every run of one plant, in a fixed order: ``"<channel> <kind>
     <row>"`` for each fault and row of :data:`ROWS`, the nominal runs and the fault-free
-    seeds of the AIC and the u-AIC."""
-    base = {"aic": None, "pid": _pid(plant), "uaic": _uaic(plant)}
+    seeds of the AIC and the u-AIC (at F's thresholds ``uaic_threshold``)."""
+    base = {"aic": None, "pid": _pid(plant), "uaic": _uaic(plant, uaic_threshold)}
     monitor = {"faults.monitor": True}
     out = [("nominal aic", _base(plant, changes=monitor)), ("nominal pid", _base(plant, base["pid"])),
            ("nominal uaic", _base(plant, base["uaic"], monitor))]
@@ -272,9 +294,11 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler: 
     os.makedirs(out_dir, exist_ok=True)
     values = {}
     with Runner(scheduler, workers) as runner:
-        results = {plant: simulate_many([s for _, s in cases(plant)], keep=KEEP, runner=runner) for plant in PLANTS}
+        thresholds = {plant: calibrate_uaic(plant, runner) for plant in PLANTS}
+        results = {plant: simulate_many([s for _, s in cases(plant, thresholds[plant])], keep=KEEP, runner=runner)
+                   for plant in PLANTS}
     for plant in PLANTS:
-        labelled = cases(plant)
+        labelled = cases(plant, thresholds[plant])
         runs = {label: run for (label, _), run in zip(labelled, results[plant])}
         for channel in FAULT_CHANNELS:
             plot_plant(plant, runs, channel, os.path.join(out_dir, f"{plant}_{channel}_faults.png"))
@@ -302,6 +326,8 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler: 
                 f"{plant}_uaic_margin_position": f"{u_pos:.2f}",
                 f"{plant}_uaic_margin_velocity": f"{u_vel:.2f}",
                 f"{plant}_uaic_margin_kinematic": f"{u_kin:.2f}",
+                f"{plant}_uaic_threshold_position": f"{thresholds[plant][0]:.3g}",
+                f"{plant}_uaic_threshold_velocity": f"{thresholds[plant][1]:.3g}",
                 f"{plant}_start": f"{p['start']:g}",
                 f"{plant}_end": f"{p['start'] + p['length']:g}",
                 f"{plant}_duration": f"{p['duration']:g}",
@@ -320,8 +346,10 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler: 
         kinematic_threshold=f"{KINEMATIC_THRESHOLD:g}",
         arm_time=f"{s.faults.arm_time:g}",
         seeds=str(len(SEEDS)),
+        calibration_seeds=f"{len(CALIBRATION_SEEDS)} (seeds {CALIBRATION_SEEDS[0]}–{CALIBRATION_SEEDS[-1]})",
+        calibration_margin=f"{CALIBRATION_MARGIN:g}",
         band=f"{RECOVERY_BAND:g}",
-        runs=str(sum(len(cases(plant)) for plant in PLANTS)),
+        runs=str(sum(len(cases(plant)) + len(CALIBRATION_SEEDS) for plant in PLANTS)),
         figures=os.path.relpath(out_dir, os.path.dirname(os.path.abspath(markdown_path))),
     )
     template = resources.files("drake_aic") / "experiments" / "templates" / "faults.md"
