@@ -414,3 +414,17 @@ def test_sensor_loss_stop_is_checked():
         load_scenario("panda", ["faults.sensor_loss_stop=0"])
     with pytest.warns(UserWarning, match="faults.sensor_loss_stop: 0.1 s has no effect"):
         load_scenario("panda", ["faults.sensor_loss_stop=0.1"])
+
+
+def test_the_kinematic_threshold_follows_the_sensor_noise():
+    """14 standard deviations of a healthy sensor's d, never below the shipped 0.002: at the
+    shipped noise 1e-4 it is 0.002; at 1e-3 a fixed 0.002 would be 1.4 σ and flag healthy
+    joints all the time, the scaled one flags none in a fault-free run."""
+    from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, kinematic_threshold
+
+    assert kinematic_threshold([1e-4], 1e-3) == KINEMATIC_THRESHOLD
+    assert kinematic_threshold([1e-3, 5e-4], 1e-3) == pytest.approx(14 * 1e-3 * math.sqrt(2 + 100 * 1e-6))
+    assert kinematic_threshold([], 1e-3) == KINEMATIC_THRESHOLD
+    run = simulate(load_scenario("panda", ["run.duration=2", "faults.monitor=true", "sensor.noise_std=1e-3"]))
+    assert not run.data["kinematic_alarm"].any()
+    assert run.summary["faults"]["false_alarms"] == 0

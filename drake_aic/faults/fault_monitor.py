@@ -27,7 +27,9 @@ gives, per joint j, ::
     d_j = o_k − o_{k−N} − h Σ_{i=k−N+1..k} o'_i  =  w_k − w_{k−N} − h Σ w'_i
 
 (w, w' the sensor noise: standard deviation √(2σ² + N h² σ'²), 1.4e-4 at the shipped
-σ = σ' = 1e-4 and N = 100). A joint is flagged when |d_j| exceeds ``kinematic_threshold``.
+σ = σ' = 1e-4 and N = 100). A joint is flagged when |d_j| exceeds ``kinematic_threshold``
+(:func:`kinematic_threshold`: 14 of those standard deviations for the scenario's sensor
+noise, at least 0.002).
 A stuck position reading makes |d| grow as ∫v (caught once the joint moves by the
 threshold within a window), a drift by its rate times W_k, a velocity bias by the bias
 times W_k. The residual says that o and o' disagree, not which one lies: a kinematic
@@ -46,8 +48,20 @@ from pydrake.systems.framework import BasicVector, LeafSystem
 
 CLEAR_FRACTION = 0.25  # hysteresis: a flagged channel is cleared below this share of its threshold
 KINEMATIC_WINDOW = 0.1  # s, W_k: the kinematic residual's window
-KINEMATIC_THRESHOLD = 0.002  # m or rad on |d|: 14 σ of d at the shipped sensor noise (1e-4)
+KINEMATIC_THRESHOLD = 0.002  # m or rad on |d|: 14 σ of d at the shipped sensor noise (1e-4), and its floor
+KINEMATIC_SIGMAS = 14.0  # the threshold in standard deviations of a healthy sensor's d
 EXCLUDED_PRECISION = 1e-9  # what `exclude` leaves of a flagged channel's precision (−ln P stays finite)
+
+
+def kinematic_threshold(noise_std, time_step: float, window: float = KINEMATIC_WINDOW) -> float:
+    """The threshold on |d| for sensors of standard deviation ``noise_std`` (the largest
+    entry, the same on o and o'): ``KINEMATIC_SIGMAS`` × √(2σ² + N h² σ²), N = W_k/h, never
+    below ``KINEMATIC_THRESHOLD`` (what the shipped noise 1e-4 gives). A fixed 0.002 would
+    be 1.4 σ at a noise of 1e-3, where every healthy step flags."""
+    sigma = float(np.max(noise_std)) if np.size(noise_std) else 0.0
+    h = float(time_step)
+    steps = max(1, int(round(float(window) / h)))
+    return max(KINEMATIC_THRESHOLD, KINEMATIC_SIGMAS * sigma * np.sqrt(2.0 + steps * h * h))
 
 
 class FaultMonitor(LeafSystem):

@@ -64,7 +64,7 @@ from drake_aic.aic import free_energy as fe
 from drake_aic.config import Scenario
 from drake_aic.aic.aic_controller import AicController
 from drake_aic.faults.finite_guard import FiniteGuard, observation_labels
-from drake_aic.faults.fault_monitor import KINEMATIC_THRESHOLD, KINEMATIC_WINDOW, FaultMonitor
+from drake_aic.faults.fault_monitor import KINEMATIC_WINDOW, FaultMonitor, kinematic_threshold
 from drake_aic.plants import PlantPorts
 from drake_aic.faults.safe_stop import SafeHold, belief_limit_check, safe_stop_check, sensor_loss_check
 
@@ -207,7 +207,8 @@ def add_fault_monitor(builder, scenario: Scenario, estimator, precision, sample_
     monitor = builder.AddNamedSystem(
         "fault_monitor",
         FaultMonitor(s.num_joints, s.run.time_step, s.faults.window, s.faults.threshold, s.faults.response, s.faults.arm_time,
-                     kinematic_window=KINEMATIC_WINDOW, kinematic_threshold=KINEMATIC_THRESHOLD),
+                     kinematic_window=KINEMATIC_WINDOW,
+                     kinematic_threshold=kinematic_threshold(s.sensor.noise_std, s.run.time_step)),
     )
     builder.Connect(observation, monitor.GetInputPort("observation"))
     builder.Connect(estimator.GetOutputPort("prediction_errors"), monitor.GetInputPort("prediction_errors"))
