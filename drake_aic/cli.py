@@ -343,12 +343,20 @@ def cmd_bench(args):
     if args.render is not None:
         from drake_aic.bench.report import render_saved
 
-        if args.quick or args.out is not None or args.check:
+        if args.quick or args.out is not None or args.check or args.redo is not None:
             raise UserError("bench --render: only --report goes with it (it measures nothing and writes growth.png "
                             "beside the file)")
         if not os.path.isfile(args.render):
             raise UserError(f"bench --render: no file {args.render}")
         print(f"wrote {_as_user_error(render_saved, args.render, args.report)}")
+        return 0
+    if args.redo is not None:
+        from drake_aic.bench.run import redo
+
+        if args.quick or args.check:
+            raise UserError("bench --redo: only --out and --report go with it (it measures with the saved run's settings)")
+        items = [i.strip() for i in args.redo.split(",") if i.strip()]
+        print(f"wrote {_as_user_error(redo, args.out or os.path.join('out', 'bench'), items, args.report)}")
         return 0
     if args.out is not None:
         _as_user_error(check_out_dir, args.out)
@@ -527,6 +535,9 @@ def build_parser():
     p.add_argument("--check", action="store_true", help="exit 1 if a target is missed")
     p.add_argument("--render", default=None, metavar="BENCH_JSON",
                    help="measure nothing: re-render the report (default beside the file) and growth.png from a saved bench.json")
+    p.add_argument("--redo", default=None, metavar="ITEMS",
+                   help="measure these items again (comma-separated: memory, sweep, runner, profile, cold_start, "
+                        "stability, geometry, lcm_latency, uaic_blocks, soak) into OUT/bench.json and re-render the report")
     p.set_defaults(func=cmd_bench)
 
     from drake_aic.hardware.commands import add_parsers

@@ -306,3 +306,20 @@ def test_render_refuses_measuring_options(tmp_path, capsys):
     assert "no file" in capsys.readouterr().err
     assert main(["bench", "--render", str(REPO / "docs" / "bench" / "bench.json"), "--quick"]) == 2
     assert "only --report" in capsys.readouterr().err
+
+
+def test_redo_measures_one_item_again_into_the_saved_run(quick, tmp_path, capsys):
+    """`bench --redo soak` replaces that item in bench.json (the rest kept as they were) and the
+    report says what was measured again, with which command; an unknown item is one line."""
+    out = tmp_path / "bench"
+    shutil.copytree(quick["out"], out)
+    before = json.loads((out / "bench.json").read_text())
+    assert main(["bench", "--out", str(out), "--redo", "soak"]) == 0
+    after = json.loads((out / "bench.json").read_text())
+    assert after["redone"][-1]["items"] == ["soak"]
+    assert after["diagram_cost"] == before["diagram_cost"] and after["block_cost"] == before["block_cost"]
+    assert after["soak"]["simulated_s"] == before["soak"]["simulated_s"]
+    report = (out / "benchmarks.md").read_text()
+    assert f"Measured again since, on the code it names: soak, with `drake-aic bench --out {out} --redo soak`" in report
+    assert main(["bench", "--out", str(out), "--redo", "soak,nope"]) == 2
+    assert "bench --redo: nope is not an item to measure again; allowed: uaic_blocks, memory" in capsys.readouterr().err

@@ -69,7 +69,7 @@ def report_markdown(r: dict, figure: str) -> str:
         bc=r["block_cost"], ub=r.get("uaic_block_cost"), mem=r["memory"], mib=MIB, figure=figure,
         growth=r["growth"], sw=r["sweep"], sweep_keep=SWEEP_KEEP, pr=r["profile"], cs=r["cold_start"],
         runner=r.get("runner"), stability=r.get("stability"), geometry=r.get("geometry"), soak=r.get("soak"),
-        lat=r.get("lcm_latency"),
+        lat=r.get("lcm_latency"), redone=r.get("redone", []),
         soak_figure=os.path.join(os.path.dirname(figure), "soak.png"), targets=r["targets"], zip=zip)
 
 

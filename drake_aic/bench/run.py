@@ -29,30 +29,86 @@ def measure_stability(settings: Settings) -> dict:
     return bench_stability(workers=2, size=4 if settings is QUICK else 20)
 
 
+#: The items, in the order they are measured: bench.json key, phase name, function of the settings.
+ITEMS = (
+    ("diagram_cost", "closed_loop", measure_closed_loop),
+    ("block_cost", "blocks", measure_blocks),
+    ("uaic_block_cost", "uaic_blocks", measure_uaic),
+    ("memory", "memory", measure_memory),
+    ("sweep", "sweep", measure_sweep),
+    ("runner", "runner", measure_runner),
+    ("profile", "profile", measure_profile),
+    ("cold_start", "cold_start", measure_cold_start),
+    ("stability", "stability", measure_stability),
+    ("geometry", "geometry", measure_geometry),
+    ("lcm_latency", "lcm_latency", measure_lcm_latency),
+)
+#: What ``--redo`` can measure again into a saved bench.json (closed_loop and blocks also
+#: give the growth plot, so they are measured with the rest only).
+REDO = tuple(name for _, name, _ in ITEMS if name not in ("closed_loop", "blocks")) + ("soak",)
+
+
+def _phase(r, settings, name, measure_item):
+    print(f"bench: {name} ...", file=sys.stderr, flush=True)
+    start = time.perf_counter()
+    result = measure_item(settings)
+    r["phase_wall_s"][name] = time.perf_counter() - start
+    return result
+
+
+def _soak(settings, out_dir) -> dict:
+    from drake_aic.runs.soak import soak
+
+    return soak(out_dir, minutes=0.25 if settings is QUICK else 10.0)
+
+
 def measure(settings: Settings, quick: bool) -> dict:
     r = {"quick": quick, "settings": asdict(settings), "machine": machine(), "phase_wall_s": {}}
-
-    def phase(name, measure_item):
-        print(f"bench: {name} ...", file=sys.stderr, flush=True)
-        start = time.perf_counter()
-        result = measure_item(settings)
-        r["phase_wall_s"][name] = time.perf_counter() - start
-        return result
-
-    r["diagram_cost"], by_duration, closed = phase("closed_loop", measure_closed_loop)
-    r["block_cost"], by_joints = phase("blocks", measure_blocks)
-    r["uaic_block_cost"] = phase("uaic_blocks", measure_uaic)
-    r["growth"] = {"duration": by_duration, "joints": by_joints, "closed_loop": closed}
-    r["memory"] = phase("memory", measure_memory)
-    r["sweep"] = phase("sweep", measure_sweep)
-    r["runner"] = phase("runner", measure_runner)
-    r["profile"] = phase("profile", measure_profile)
-    r["cold_start"] = phase("cold_start", measure_cold_start)
-    r["stability"] = phase("stability", measure_stability)
-    r["geometry"] = phase("geometry", measure_geometry)
-    r["lcm_latency"] = phase("lcm_latency", measure_lcm_latency)
+    for key, name, measure_item in ITEMS:
+        result = _phase(r, settings, name, measure_item)
+        if name == "closed_loop":
+            r[key], by_duration, closed = result
+        elif name == "blocks":
+            r[key], by_joints = result
+            r["growth"] = {"duration": by_duration, "joints": by_joints, "closed_loop": closed}
+        else:
+            r[key] = result
     r["targets"] = evaluate_targets(r)
     return r
+
+
+def redo(out_dir: str, items, report=None) -> str:
+    """Measures ``items`` (names of :data:`REDO`) again into ``out_dir/bench.json`` (with the
+    settings it was made with), re-evaluates the targets and re-renders the report; the report
+    lists what was measured again, when and at which load. Returns the report's path."""
+    import json
+
+    from drake_aic.bench.report import write_report
+    from drake_aic.runs.outputs import write_json
+
+    unknown = [i for i in items if i not in REDO]
+    if unknown or not items:
+        raise ValueError(f"bench --redo: {', '.join(unknown) or 'nothing'} is not an item to measure again; "
+                         f"allowed: {', '.join(REDO)} (comma-separated)")
+    path = os.path.join(out_dir, "bench.json")
+    if not os.path.isfile(path):
+        raise ValueError(f"bench --redo: no {path}; allowed: the --out of an earlier drake-aic bench")
+    with open(path, encoding="utf-8") as f:
+        r = json.load(f)
+    settings = QUICK if r.get("quick") else FULL
+    by_name = {name: (key, fn) for key, name, fn in ITEMS}
+    by_name["soak"] = ("soak", lambda s: _soak(s, out_dir))
+    for name in items:
+        key, fn = by_name[name]
+        r[key] = _phase(r, settings, name, fn)
+    r["targets"] = evaluate_targets(r)
+    r.setdefault("redone", []).append({"items": list(items), "machine": machine(),
+                                       "command": shlex.join(["drake-aic", "bench", "--out", out_dir, "--redo",
+                                                              ",".join(items)])})
+    write_json(path, r)
+    report = report or os.path.join(out_dir, "benchmarks.md")
+    write_report(r, out_dir, report)
+    return report
 
 
 def main(out_dir=None, report=None, quick=False, check=False) -> int:
@@ -64,11 +120,9 @@ def main(out_dir=None, report=None, quick=False, check=False) -> int:
     out_dir = out_dir or DEFAULT_OUT
     report = report or os.path.join(out_dir, "benchmarks.md")
     start = time.perf_counter()
-    r = {"command": command, **measure(QUICK if quick else FULL, quick)}
-    from drake_aic.runs.soak import soak
-
-    print("bench: soak ...", file=sys.stderr, flush=True)
-    r["soak"] = soak(out_dir, minutes=0.25 if quick else 10.0)
+    settings = QUICK if quick else FULL
+    r = {"command": command, **measure(settings, quick)}
+    r["soak"] = _phase(r, settings, "soak", lambda s: _soak(s, out_dir))
     r["bench_wall_s"] = time.perf_counter() - start
     os.makedirs(out_dir, exist_ok=True)
     from drake_aic.runs.outputs import write_json
