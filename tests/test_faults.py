@@ -2,6 +2,7 @@
 and the scenario's fault fields. Short msd runs only (each ≤ 4 s of simulated time)."""
 
 import math
+import warnings
 
 import numpy as np
 import pytest
@@ -428,3 +429,17 @@ def test_the_kinematic_threshold_follows_the_sensor_noise():
     run = simulate(load_scenario("panda", ["run.duration=2", "faults.monitor=true", "sensor.noise_std=1e-3"]))
     assert not run.data["kinematic_alarm"].any()
     assert run.summary["faults"]["false_alarms"] == 0
+
+
+def test_the_uaic_with_the_aics_thresholds_and_a_response_warns():
+    """At the AIC's F thresholds the u-AIC's velocity residual passes them at the Panda's 6 s
+    goal switch in a fault-free run (so safe_stop would hold a healthy arm): a response other
+    than none at those thresholds warns; thresholds of its own do not."""
+    from drake_aic.config import ScenarioWarning
+
+    with pytest.warns(ScenarioWarning, match="faults.threshold: .* are the AIC's thresholds"):
+        load_scenario("panda", ["controller=uaic", "faults.response=safe_stop"])
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        load_scenario("panda", ["controller=uaic", "faults.response=safe_stop", "faults.threshold=[1, 100]"])
+        load_scenario("panda", ["controller=uaic", "faults.monitor=true"])

@@ -396,6 +396,11 @@ def _validate_faults(s: Scenario) -> None:
     else:
         _check("fault_window", s.faults.window, lambda v: v >= s.run.time_step,
                f"time_step ({s.run.time_step}) <= fault_window < inf s")
+        if s.controller == "uaic" and s.faults.response != "none" and s.faults.threshold == default.threshold:
+            _warn(f"faults.threshold: {default.threshold} are the AIC's thresholds; the u-AIC's prediction errors are of "
+                  "another scale and pass them in fault-free runs at a goal step, so faults.response "
+                  f"'{s.faults.response}' acts on false alarms; set the u-AIC's own (docs/faults.md calibrates them from "
+                  "fault-free runs)")
         if s.faults.arm_time >= s.run.duration:
             _warn(f"faults.arm_time: {s.faults.arm_time:g} s is not before the run's end (run.duration {s.run.duration:g} s): "
                   "the monitor's residuals never flag in this run (only rejected, non-finite samples do)")
