@@ -69,7 +69,8 @@ stability:
 # Profiles: smaller runs of the same study (the report lists what a profile cut from the
 # axes above). On this shared 2-core machine the full plan takes several hours; `core` is
 # the baseline's schedule with the controls and the reflected inertia (what fitted in one
-# session), `reduced` adds the time base and the rest at fewer values; `best` holds what
+# session), `reduced` adds the time base and the rest at fewer values, with 10 seeds a cell on the
+# baseline's schedule; `best` holds what
 # runs on the best-matching reading. --quick: shortened runs that check the pipeline.
 profiles:
   core:
@@ -88,8 +89,8 @@ profiles:
   reduced:
     readings: [[6.0, home], [6.0, center], [15.0, home], [20.0, center]]
     robots: [ideal, reflected_inertia, franka_like]
-    seeds: 3
-    seed_tables: [I]
+    seeds: 10                   # every Table I–III cell on the baseline's schedule (1 on the best reading)
+    seed_tables: [I, II, III]
     noise: [1.0e-4, 1.0e-2, 1.0e-1]
     rates_kappa_sigma: [1.0]
     rates_kappa_tau: [0.001, 0.01, 0.1]
