@@ -131,3 +131,26 @@ def test_the_ros_gains_are_a_shipped_scenario_equal_to_the_plans_robot():
     ros = load_scenario("panda_ros")
     assert ros.resolved() == apply(load_scenario("panda"), PLAN["robots"]["ros_gains"]).resolved()
     assert ros.per_joint("aic.sigma_o_inv")[4:] == pytest.approx([0.15, 0.075, 0.015])
+
+
+def test_a_stopped_stage_ends_the_study_instead_of_starting_the_next(monkeypatch, tmp_path, capsys):
+    """SIGTERM during stage 1 once went on to stage 2 (whose runs depend on stage 1's rows):
+    a stage the sweep stopped raises SystemExit with 128 + the signal and names how to resume."""
+    import signal
+
+    from drake_aic.experiments import protocol
+    from drake_aic.runs import sweep
+
+    def stopped_sweep(points, out_dir, **kwargs):
+        result = pd.DataFrame({"run_id": ["a"]})
+        result.attrs.update(stopped="interrupted", signal=signal.SIGTERM, planned=len(points))
+        return result
+
+    monkeypatch.setattr(sweep, "run_sweep", stopped_sweep)
+    from drake_aic.config import load_scenario
+
+    specs = [{"scenario": load_scenario("panda", ["run.duration=0.1"])}]
+    with pytest.raises(SystemExit) as info:
+        protocol.run_specs(None, specs, str(tmp_path), progress="protocol, stage 1 of 2")
+    assert info.value.code == 128 + signal.SIGTERM
+    assert "stage 1 of 2: stopped (SIGTERM) with 1 of 1 runs" in capsys.readouterr().err

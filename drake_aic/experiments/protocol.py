@@ -211,7 +211,16 @@ def run_specs(runner, specs, out_dir, *, progress: str):
     from drake_aic.runs.sweep import Point, run_id, run_sweep
 
     unique = {run_id(s["scenario"]): s["scenario"] for s in specs}
-    run_sweep([Point(s) for s in unique.values()], out_dir, runner=runner, measure=_measure, progress=progress)
+    result = run_sweep([Point(s) for s in unique.values()], out_dir, runner=runner, measure=_measure, progress=progress)
+    signum, stopped = result.attrs.get("signal"), result.attrs.get("stopped")
+    if signum is not None or stopped:
+        # A stopped stage ends the study: the next stage depends on this one's rows.
+        import signal
+
+        what = signal.Signals(signum).name if signum is not None else stopped
+        print(f"drake-aic: {progress}: stopped ({what}) with {len(result)} of {result.attrs.get('planned')} runs; they "
+              f"are kept in {out_dir}/runs: the same command resumes, --collect renders what is there", file=sys.stderr)
+        raise SystemExit(128 + signum if signum is not None else 1)
     return _rows(specs, _records(specs, out_dir))
 
 
