@@ -50,3 +50,20 @@ def test_a_stamped_store_of_other_code_is_emptied(tmp_path, capsys):
     assert RunStore(str(tmp_path / "s"), code_stamp=True).get("a") is None
     assert "holds runs of other code" in capsys.readouterr().err
     assert RunStore(str(tmp_path / "u")).code is None and not (tmp_path / "u" / CODE_STAMP).exists()
+
+
+def test_simulate_many_with_a_store_reads_back_what_an_earlier_start_ran(tmp_path):
+    """The second call simulates nothing (no record is written again) and gives the same runs."""
+    from drake_aic.config import load_scenario
+    from drake_aic.runs.sweep import simulate_many
+
+    scenarios = [load_scenario("msd", ["run.duration=0.2", f"run.seed={s}"]) for s in (0, 1, 0)]
+    first = simulate_many(scenarios, max_workers=1, keep=("t", "q"), store=RunStore(str(tmp_path)))
+    records = sorted(tmp_path.glob("*.json"))
+    assert len(records) == 2  # the repeated scenario is one run
+    mtimes = [p.stat().st_mtime_ns for p in records]
+    again = simulate_many(scenarios, max_workers=1, keep=("t", "q"), store=RunStore(str(tmp_path)))
+    assert [p.stat().st_mtime_ns for p in sorted(tmp_path.glob("*.json"))] == mtimes
+    for a, b in zip(first, again):
+        assert a.summary["mae"] == b.summary["mae"] and np.array_equal(a.data["q"], b.data["q"])
+    assert not np.array_equal(first[0].data["q"], first[1].data["q"])  # the seeds differ

@@ -127,7 +127,12 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler=N
     labelled = cases()
     if quick:
         labelled = [(n, c, s.replace({"run.duration": 0.5})) for n, c, s in labelled]
-    runs = simulate_many([s for _, _, s in labelled], max_workers=workers, keep=KEEP)
+    from drake_aic.runs.store import RunStore
+
+    # Every run kept as it finishes (emptied when the package's code changes): a stopped
+    # study started again runs only what is missing.
+    store = RunStore(os.path.join(out_dir, ".runs"), code_stamp=True)
+    runs = simulate_many([s for _, _, s in labelled], max_workers=workers, keep=KEEP, store=store)
     rows = [_row(name, column, run) for (name, column, _), run in zip(labelled, runs)]
     write_table(pd.DataFrame(rows), out_dir, "controllers")
     line = lineup()

@@ -89,7 +89,7 @@ def _uaic(plant, threshold=None):
     return load_scenario(plant, changes=changes)
 
 
-def calibrate_uaic(plant, runner) -> list[float]:
+def calibrate_uaic(plant, runner, store=None) -> list[float]:
     """F's [position, velocity] thresholds for the u-AIC on ``plant``: ``CALIBRATION_MARGIN`` ×
     the largest residual after ``arm_time`` over the fault-free ``CALIBRATION_SEEDS`` runs,
     never below the AIC's. The u-AIC's prediction errors are of another scale than the AIC's:
@@ -97,7 +97,7 @@ def calibrate_uaic(plant, runner) -> list[float]:
     gains reach joint 6's effort limit at the 6 s switch), so the AIC's thresholds flag
     every fault-free run there (and ``safe_stop`` holds an arm that has no fault)."""
     runs = simulate_many([_base(plant, _uaic(plant), {"faults.monitor": True, "run.seed": s}) for s in CALIBRATION_SEEDS],
-                         keep=("t", "fault_residuals"), runner=runner)
+                         keep=("t", "fault_residuals"), runner=runner, store=store)
     scenario = runs[0].scenario
     n, armed = scenario.num_joints, runs[0].data["t"] >= scenario.faults.arm_time
     worst = np.max([r.data["fault_residuals"][:, armed].max(axis=1) for r in runs], axis=0)
@@ -293,9 +293,15 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int = 2, scheduler: 
 
     os.makedirs(out_dir, exist_ok=True)
     values = {}
+    from drake_aic.runs.store import RunStore
+
+    # Every run kept as it finishes (emptied when the package's code changes): a stopped
+    # study started again runs only what is missing.
+    store = RunStore(os.path.join(out_dir, ".runs"), code_stamp=True)
     with Runner(scheduler, workers) as runner:
-        thresholds = {plant: calibrate_uaic(plant, runner) for plant in PLANTS}
-        results = {plant: simulate_many([s for _, s in cases(plant, thresholds[plant])], keep=KEEP, runner=runner)
+        thresholds = {plant: calibrate_uaic(plant, runner, store) for plant in PLANTS}
+        results = {plant: simulate_many([s for _, s in cases(plant, thresholds[plant])], keep=KEEP, runner=runner,
+                                        store=store)
                    for plant in PLANTS}
     for plant in PLANTS:
         labelled = cases(plant, thresholds[plant])

@@ -11,9 +11,10 @@ resolved scenario and the package version).
 
 With ``code_stamp=True`` the folder also records a digest of the package's source
 (``code.txt``); a folder written by other code is emptied, with a note on stderr, before
-use, so no study mixes runs of two versions of the code. ``reproduce panda`` and
-``reproduce controllers`` stamp their stores; ``reproduce robots`` keys on the run id only
-(its runs are long and its report is re-rendered after template changes).
+use, so no study mixes runs of two versions of the code. ``reproduce panda``,
+``reproduce controllers`` and ``reproduce faults`` (through the ``store`` of
+:func:`~drake_aic.runs.sweep.simulate_many`) stamp their stores; ``reproduce robots`` keys on
+the run id only (its runs are long and its report is re-rendered after template changes).
 """
 
 from __future__ import annotations

@@ -323,25 +323,47 @@ class Runner:
             time.sleep(poll)
         return [f for f in unique if f.key in pending]
 
-    def submit(self, scenario: Scenario, *, keep=None, measure=None, priority: int = 0):
+    @staticmethod
+    def key(scenario: Scenario, *, keep=None, measure=None) -> str:
+        """The task's key: the run id and a tag of what it brings back (``keep``, ``measure``)."""
         tag = hashlib.sha256(repr((tuple(keep) if keep is not None else None, getattr(measure, "__qualname__", None))).encode())
-        key = f"run-{run_id(scenario)}-{tag.hexdigest()[:8]}"
+        return f"run-{run_id(scenario)}-{tag.hexdigest()[:8]}"
+
+    def submit(self, scenario: Scenario, *, keep=None, measure=None, priority: int = 0):
+        key = self.key(scenario, keep=keep, measure=measure)
         return self.client.submit(run_one, scenario, keep, measure, key=key, priority=priority, pure=False)
 
-    def map(self, scenarios, *, keep=None, measure=None, progress: str | None = None) -> list[dict]:
+    def map(self, scenarios, *, keep=None, measure=None, progress: str | None = None, store=None) -> list[dict]:
         """Runs every scenario; returns their rows in order (a progress bar if ``progress``
-        names it). ClusterError if the cluster loses every worker before they are done."""
-        futures = [self.submit(s, keep=keep, measure=measure) for s in scenarios]
+        names it). ClusterError if the cluster loses every worker before they are done.
+        With ``store`` (a :class:`drake_aic.runs.store.RunStore`) a run it holds is read back
+        instead of run, and every finished run that did not fail is kept there as it finishes,
+        so a study stopped and started again runs only what is missing."""
+        scenarios = list(scenarios)
         rows = {}
-        with _Progress(len(futures), progress) as bar:
+        todo = []
+        for s in scenarios:
+            key = self.key(s, keep=keep, measure=measure)
+            if key in rows:
+                continue
+            row = store.get(key, arrays=True) if store is not None else None
+            if row is not None:
+                rows[key] = row
+            else:
+                rows[key] = None
+                todo.append(s)
+        futures = [self.submit(s, keep=keep, measure=measure) for s in todo]
+        with _Progress(len(rows), progress, initial=len(rows) - len(futures)) as bar:
             def done(future):
-                rows[future.key] = row_of(future)
-                bar.update(rows[future.key]["status"])
+                row = rows[future.key] = row_of(future)
+                if store is not None and row["status"] != "error":
+                    store.put(future.key, {k: v for k, v in row.items() if k != "data"}, row.get("data"))
+                bar.update(row["status"])
 
             left = self.wait(futures, done)
         if left:
             raise ClusterError(f"{len(left)} of {len(futures)} runs not done: {self.why}")
-        return [rows[f.key] for f in futures]
+        return [rows[self.key(s, keep=keep, measure=measure)] for s in scenarios]
 
     def close(self):
         self.client.close()
@@ -393,12 +415,15 @@ class _Progress:
             self.bar.close()
 
 
-def simulate_many(scenarios, max_workers: int | None = None, *, keep=None, runner: Runner | None = None) -> list:
+def simulate_many(scenarios, max_workers: int | None = None, *, keep=None, runner: Runner | None = None,
+                  store=None) -> list:
     """simulate() over many scenarios on the sweep runner (an embedded cluster of
     ``max_workers`` processes, default one per core, or ``runner``); the Runs in the order
     given. ``keep`` names the arrays each Run brings back (default: all); summaries are
     always complete. A run that fails raises RuntimeError naming it (use :func:`run_sweep`
-    to keep going past failures)."""
+    to keep going past failures). ``store``: a :class:`drake_aic.runs.store.RunStore` that
+    keeps each run as it finishes and gives back those an earlier start left (see
+    :meth:`Runner.map`)."""
     from drake_aic.runs.simulate import Run
 
     scenarios = list(scenarios)
@@ -407,7 +432,7 @@ def simulate_many(scenarios, max_workers: int | None = None, *, keep=None, runne
     own = runner is None
     runner = runner or Runner(workers=min(max_workers or os.cpu_count() or 1, len(scenarios)))
     try:
-        rows = runner.map(scenarios, keep=("*",) if keep is None else tuple(keep))
+        rows = runner.map(scenarios, keep=("*",) if keep is None else tuple(keep), store=store)
     finally:
         if own:
             runner.close()
