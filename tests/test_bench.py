@@ -320,6 +320,6 @@ def test_redo_measures_one_item_again_into_the_saved_run(quick, tmp_path, capsys
     assert after["diagram_cost"] == before["diagram_cost"] and after["block_cost"] == before["block_cost"]
     assert after["soak"]["simulated_s"] == before["soak"]["simulated_s"]
     report = (out / "benchmarks.md").read_text()
-    assert f"Measured again since, on the code it names: soak, with `drake-aic bench --out {out} --redo soak`" in report
+    assert f"Measured again since: soak, with `drake-aic bench --out {out} --redo soak`" in report
     assert main(["bench", "--out", str(out), "--redo", "soak,nope"]) == 2
     assert "bench --redo: nope is not an item to measure again; allowed: uaic_blocks, memory" in capsys.readouterr().err
