@@ -400,7 +400,7 @@ def reproduce(out_dir: str, markdown_path: str, *, workers: int | None = None, s
                  for rid in set(table[table.status != "not_run"].run_id)]
         wall = (max(times) - min(times) + float(table.wall_time.max())) if times else 0.0
     write_table(table, out_dir, RESULTS)
-    write_json(os.path.join(out_dir, RUN_JSON), {**meta, "wall": wall})
+    write_json(os.path.join(out_dir, RUN_JSON), {**meta, "wall": wall, "nice": None if collect else os.nice(0)})
     write_report(out_dir, markdown_path)
 
 

@@ -255,6 +255,7 @@ def facts(table, run) -> dict:
         "not_run": int((table.drop_duplicates("run_id").status == "not_run").sum()),
         "cpu": float(table.drop_duplicates("run_id").wall_time.sum()),
         "profile": run["profile"], "axes": run["axes"], "workers": run["workers"], "wall": run["wall"],
+        "nice": run.get("nice"),
     }
 
 
