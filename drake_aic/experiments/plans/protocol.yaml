@@ -69,8 +69,8 @@ stability:
 # Profiles: smaller runs of the same study (the report lists what a profile cut from the
 # axes above). On this shared 2-core machine the full plan takes several hours; `core` is
 # the baseline's schedule with the controls and the reflected inertia (what fitted in one
-# session), `reduced` adds the time base and the rest at fewer values, with 10 seeds a cell on the
-# baseline's schedule; `best` holds what
+# session), `reduced` adds the whole time base and the rest at fewer values, with 10 seeds a cell on
+# the baseline's schedule; `best` holds what
 # runs on the best-matching reading. --quick: shortened runs that check the pipeline.
 profiles:
   core:
@@ -87,7 +87,8 @@ profiles:
     best: {robots: [ideal]}
     fixed_on_best: false
   reduced:
-    readings: [[6.0, home], [6.0, center], [15.0, home], [20.0, center]]
+    readings: [[6.0, home], [6.0, center], [10.0, home], [10.0, center], [15.0, home], [15.0, center],
+               [20.0, home], [20.0, center], [30.0, home], [30.0, center]]   # the whole time base
     robots: [ideal, reflected_inertia, franka_like]
     seeds: 10                   # every Table I–III cell on the baseline's schedule (1 on the best reading)
     seed_tables: [I, II, III]
