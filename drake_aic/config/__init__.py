@@ -26,6 +26,7 @@ from drake_aic.config.validation import (
 )
 from drake_aic.config.loading import (
     apply,
+    from_json_safe,
     json_safe,
     load_scenario,
     parse_overrides,
@@ -58,6 +59,7 @@ __all__ = [
     "ScenarioWarning",
     "validate",
     "apply",
+    "from_json_safe",
     "json_safe",
     "load_scenario",
     "parse_overrides",

@@ -44,6 +44,18 @@ def json_safe(x):
     return x
 
 
+
+def from_json_safe(x):
+    """json_safe's inverse for numbers: the strings "inf", "-inf" and "nan" are floats again
+    (in dicts and lists, at any depth)."""
+    if isinstance(x, dict):
+        return {k: from_json_safe(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [from_json_safe(v) for v in x]
+    if isinstance(x, str) and x in ("inf", "-inf", "nan"):
+        return float(x)
+    return x
+
 def shipped_scenarios() -> list[str]:
     """Names of the shipped scenarios (``drake_aic/scenarios/NAME.yaml``): msd, panda and the arms."""
     folder = resources.files("drake_aic") / "scenarios"

@@ -14,6 +14,7 @@ import os
 
 import numpy as np
 
+from drake_aic.config import from_json_safe
 from drake_aic.experiments import fidelity
 from drake_aic.experiments.protocol import (
     CHOSEN, FACTS_JSON, PLAN, RESULTS, RUN_JSON, interval, reading_scores,
@@ -271,7 +272,7 @@ def write_report(out_dir: str, markdown_path: str) -> None:
 
     table = pd.read_parquet(os.path.join(out_dir, f"{RESULTS}.parquet"))
     with open(os.path.join(out_dir, RUN_JSON)) as saved:
-        run = _numbers(json.load(saved))
+        run = from_json_safe(json.load(saved))
     f = facts(table, run)
     write_json(os.path.join(out_dir, FACTS_JSON), f)
     rel = os.path.relpath(os.path.abspath(out_dir), os.path.dirname(os.path.abspath(markdown_path)))
@@ -293,15 +294,6 @@ def write_report(out_dir: str, markdown_path: str) -> None:
 BEGIN, END = "<!-- protocol: begin", "<!-- protocol: end -->"
 
 
-def _numbers(x):
-    """JSON read back: the strict writer's "inf", "-inf", "nan" strings as floats again."""
-    if isinstance(x, dict):
-        return {k: _numbers(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [_numbers(v) for v in x]
-    return float(x) if isinstance(x, str) and x in ("inf", "-inf", "nan") else x
-
-
 def refresh_results(results_path: str, protocol_dir: str | None = None) -> None:
     """Re-renders the protocol block of ``results_path`` (docs/results.md) from the saved
     ``protocol.json`` of ``protocol_dir`` (default: ``protocol/`` beside it), if there is one."""
@@ -311,7 +303,7 @@ def refresh_results(results_path: str, protocol_dir: str | None = None) -> None:
     path = os.path.join(folder, FACTS_JSON)
     if os.path.exists(path) and os.path.exists(results_path):
         with open(path) as saved:
-            f = _numbers(json.load(saved))
+            f = from_json_safe(json.load(saved))
         if f["profile"] != "quick":
             _update_results(results_path, render("protocol_results.md", f=f))
 

@@ -80,15 +80,10 @@ def write_table(records: list[dict], meta: dict, out_dir: str) -> None:
 
 
 def _load(path: str):
-    def floats(x):
-        if isinstance(x, dict):
-            return {k: floats(v) for k, v in x.items()}
-        if isinstance(x, list):
-            return [floats(v) for v in x]
-        return float(x) if x in ("inf", "-inf", "nan") else x
+    from drake_aic.config import from_json_safe
 
     with open(path) as f:
-        return floats(json.load(f))
+        return from_json_safe(json.load(f))
 
 
 def report_from_table(out_dir: str, markdown_path: str) -> None:

@@ -3,6 +3,7 @@
 import numpy as np
 from pydrake.systems.framework import LeafSystem
 
+from drake_aic.faults.finite_guard import observation_labels
 from drake_aic.runs.status import StopRequest
 
 SAFE_STOP_HOLD = 1.0  # s the arm is held after a safe stop before simulate() ends the run
@@ -111,7 +112,7 @@ def sensor_loss_check(sample_rejected, num_joints: int, duration: float, time_st
     and the last valid one held) has been rejected at every step for ``duration`` seconds.
     A channel that gives nothing for that long is a lost sensor: its joint is driven blind."""
     n = int(num_joints)
-    labels = [f"joint {j + 1} position (o)" for j in range(n)] + [f"joint {j + 1} velocity (o')" for j in range(n)]
+    labels = observation_labels(n)
     system = sample_rejected.get_system()
     since = np.full(2 * n, np.nan)  # time of the first rejected sample of the current run of rejections
     tolerance = 0.5 * float(time_step)

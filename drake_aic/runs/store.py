@@ -41,17 +41,6 @@ def code_digest() -> str:
     return digest.hexdigest()[:16]
 
 
-def restore_floats(x):
-    """json_safe's inverse for numbers: the strings ``"inf"``, ``"-inf"``, ``"nan"`` are floats again."""
-    if isinstance(x, dict):
-        return {k: restore_floats(v) for k, v in x.items()}
-    if isinstance(x, list):
-        return [restore_floats(v) for v in x]
-    if isinstance(x, str) and x in ("inf", "-inf", "nan"):
-        return float(x)
-    return x
-
-
 class RunStore:
     """Finished runs in ``folder``, by key (see the module's docstring).
 
@@ -85,9 +74,11 @@ class RunStore:
         """The record of ``key`` (non-finite strings made floats), or None if there is no whole
         record; with ``arrays``, also ``record["data"]``, the arrays (None if they must exist
         and do not: the run is then missing)."""
+        from drake_aic.config import from_json_safe
+
         try:
             with open(self.path(key)) as f:
-                record = restore_floats(json.load(f))
+                record = from_json_safe(json.load(f))
         except (OSError, ValueError, UnicodeDecodeError):
             return None
         if not isinstance(record, dict) or not self.required <= set(record):
