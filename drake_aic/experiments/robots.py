@@ -79,10 +79,10 @@ class Store:
         """The rows (``id``, ``status``, ``message``, ``metrics``, ``wall_time``) of ``scenarios``, in order."""
         from drake_aic.runs.sweep import run_id
 
-        rows, todo = {}, []
-        for s in scenarios:
-            key = run_id(s)
-            if key in rows or key in dict(todo):
+        keys = [run_id(s) for s in scenarios]
+        rows, todo = {}, {}
+        for key, s in zip(keys, scenarios):
+            if key in rows or key in todo:
                 continue
             row = self._store.get(key)
             if row is not None:
@@ -92,8 +92,8 @@ class Store:
                         self.reused += 1
                     self._seen.add(key)
             else:
-                todo.append((key, s))
-        futures = [(key, self.runner.submit(s, measure=measure, priority=priority)) for key, s in todo]
+                todo[key] = s
+        futures = [(key, self.runner.submit(s, measure=measure, priority=priority)) for key, s in todo.items()]
         for key, future in futures:
             row = future.result()
             record = {k: row[k] for k in ("id", "status", "message", "wall_time", "metrics")}
@@ -104,7 +104,7 @@ class Store:
                     self.cpu += row["wall_time"]
                 self._seen.add(key)
             rows[key] = record
-        return [rows[run_id(s)] for s in scenarios]
+        return [rows[key] for key in keys]
 
 
 def _mae(row) -> float:

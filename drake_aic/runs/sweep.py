@@ -329,8 +329,9 @@ class Runner:
         tag = hashlib.sha256(repr((tuple(keep) if keep is not None else None, getattr(measure, "__qualname__", None))).encode())
         return f"run-{run_id(scenario)}-{tag.hexdigest()[:8]}"
 
-    def submit(self, scenario: Scenario, *, keep=None, measure=None, priority: int = 0):
-        key = self.key(scenario, keep=keep, measure=measure)
+    def submit(self, scenario: Scenario, *, keep=None, measure=None, priority: int = 0, key: str | None = None):
+        """The future of one run; ``key``: :meth:`key` of the same arguments, if the caller has it."""
+        key = key or self.key(scenario, keep=keep, measure=measure)
         return self.client.submit(run_one, scenario, keep, measure, key=key, priority=priority, pure=False)
 
     def map(self, scenarios, *, keep=None, measure=None, progress: str | None = None, store=None) -> list[dict]:
@@ -340,19 +341,15 @@ class Runner:
         instead of run, and every finished run that did not fail is kept there as it finishes,
         so a study stopped and started again runs only what is missing."""
         scenarios = list(scenarios)
-        rows = {}
-        todo = []
-        for s in scenarios:
-            key = self.key(s, keep=keep, measure=measure)
+        keys = [self.key(s, keep=keep, measure=measure) for s in scenarios]
+        rows, todo = {}, {}
+        for key, s in zip(keys, scenarios):
             if key in rows:
                 continue
-            row = store.get(key, arrays=True) if store is not None else None
-            if row is not None:
-                rows[key] = row
-            else:
-                rows[key] = None
-                todo.append(s)
-        futures = [self.submit(s, keep=keep, measure=measure) for s in todo]
+            rows[key] = store.get(key, arrays=True) if store is not None else None
+            if rows[key] is None:
+                todo[key] = s
+        futures = [self.submit(s, keep=keep, measure=measure, key=key) for key, s in todo.items()]
         with _Progress(len(rows), progress, initial=len(rows) - len(futures)) as bar:
             def done(future):
                 row = rows[future.key] = row_of(future)
@@ -363,7 +360,7 @@ class Runner:
             left = self.wait(futures, done)
         if left:
             raise ClusterError(f"{len(left)} of {len(futures)} runs not done: {self.why}")
-        return [rows[self.key(s, keep=keep, measure=measure)] for s in scenarios]
+        return [rows[key] for key in keys]
 
     def close(self):
         self.client.close()
