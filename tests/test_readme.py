@@ -49,3 +49,44 @@ def test_readme_first_screen_has_the_picture_the_commands_the_example_and_the_li
     root = README.parent
     for link in pictures + re.findall(r"\]\((docs/[^)#]+)", text):
         assert (root / link).exists(), link
+
+
+def _what_reproduces_bullets():
+    text = README.read_text()
+    section = text[text.index("## What reproduces and what does not"):]
+    nxt = re.search(r"\n## ", section[3:])
+    section = section[: nxt.start() + 3] if nxt else section
+    return re.split(r"\n(?=- )", section)[1:]
+
+
+def test_every_precise_number_in_what_reproduces_is_in_a_page_the_bullet_links():
+    """#18: the README's results are copied from committed tables, never typed in. Every
+    number with three or more decimals in a "What reproduces" bullet appears verbatim in a
+    docs page that bullet links (a derived figure, such as a ratio, has fewer decimals)."""
+    root = README.parent
+    checked = 0
+    for bullet in _what_reproduces_bullets():
+        numbers = re.findall(r"(?<![\d.])\d+\.\d{3,}(?!\d)", bullet)
+        if not numbers:
+            continue
+        links = [link for link in re.findall(r"\]\((docs/[^)#]+\.md)\)", bullet) if (root / link).exists()]
+        assert links, f"a bullet with numbers links no docs page: {bullet[:80]!r}"
+        pages = "\n".join((root / link).read_text() for link in links)
+        missing = [n for n in numbers if n not in pages]
+        assert not missing, f"{bullet[:60]!r}: not in {links}: {missing}"
+        checked += len(numbers)
+    assert checked > 50
+
+
+def test_the_protocol_bullet_is_rendered_from_the_committed_facts():
+    """The protocol bullet is written by `reproduce protocol` from docs/protocol/protocol.json
+    (between its markers); an edit by hand, or facts committed without the README, fail here."""
+    import json
+
+    from drake_aic.config import from_json_safe
+    from drake_aic.experiments.protocol_report import README_BEGIN, README_END, readme_block
+
+    text = README.read_text()
+    block = text[text.index(README_BEGIN): text.index(README_END) + len(README_END)]
+    facts = from_json_safe(json.loads((README.parent / "docs/protocol/protocol.json").read_text()))
+    assert block == readme_block(facts)

@@ -206,8 +206,9 @@ def _records(specs, out_dir) -> dict:
     return {rid: r for rid in {run_id(s["scenario"]) for s in specs} if (r := _done(out_dir, rid, False)) is not None}
 
 
-def run_specs(runner, specs, out_dir, *, progress: str):
-    """Runs ``specs`` through the resumable sweep runner (records in ``out_dir/runs``); one row a spec."""
+def run_specs(runner, specs, out_dir, *, progress: str, counts: dict | None = None):
+    """Runs ``specs`` through the resumable sweep runner (records in ``out_dir/runs``); one row a spec.
+    ``counts["ran"]`` grows by the runs simulated now (the others were on disk)."""
     from drake_aic.runs.sweep import Point, run_id, run_sweep
 
     unique = {run_id(s["scenario"]): s["scenario"] for s in specs}
@@ -221,6 +222,8 @@ def run_specs(runner, specs, out_dir, *, progress: str):
         print(f"drake-aic: {progress}: stopped ({what}) with {len(result)} of {result.attrs.get('planned')} runs; they "
               f"are kept in {out_dir}/runs: the same command resumes, --collect renders what is there", file=sys.stderr)
         raise SystemExit(128 + signum if signum is not None else 1)
+    if counts is not None:
+        counts["ran"] = counts.get("ran", 0) + int(result.attrs.get("ran", 0))
     return _rows(specs, _records(specs, out_dir))
 
 
@@ -255,17 +258,19 @@ def run_all(out_dir: str, *, workers=None, scheduler=None, profile_name=None, qu
     p = profile("quick" if quick else profile_name)
     base = load_scenario("panda")
     baseline = _baseline(p, quick)
+    counts = {"ran": 0}
     if collect:
         table, best = _stages(base, p, baseline, lambda specs, label: _rows(specs, _records(specs, out_dir)))
         workers_used = 0
     else:
         with Runner(scheduler, workers) as runner:
             table, best = _stages(base, p, baseline,
-                                  lambda specs, label: run_specs(runner, specs, out_dir, progress=label))
+                                  lambda specs, label: run_specs(runner, specs, out_dir, progress=label, counts=counts))
             workers_used = len(runner.client.scheduler_info().get("workers", {}))
     stability = _cached_stability(base, p, out_dir)
     return table, {"baseline": list(baseline), "best": list(best), "profile": "quick" if quick else (profile_name or "full"),
-                   "workers": workers_used, "axes": p, "stability": stability, "collected": bool(collect)}
+                   "workers": workers_used, "axes": p, "stability": stability, "collected": bool(collect),
+                   "ran": counts["ran"]}
 
 
 # ============================================================================ the time base

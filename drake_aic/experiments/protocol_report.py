@@ -144,17 +144,22 @@ def noise_levels(table, reading) -> list[dict]:
                 continue
             learned = _sel(table, updates="learned", **at)
             good = learned[learned.status == "complete"]
+            ramp = _sel(table, updates="ramp", **at)
+            good_ramp = ramp[ramp.status == "complete"]
             rows.append({
                 "case": c.label,
                 **{u: _value(_sel(table, updates=u, **at), metric) for u in ("none", "learned", "ramp")},
                 "sigma_o_inv_end": _mean_end(good.sigma_o_inv_end.iloc[0]) if len(good) else math.nan,
+                "ramp_sigma_o_inv_end": _mean_end(good_ramp.sigma_o_inv_end.iloc[0]) if len(good_ramp) else math.nan,
                 "error_share_o": float(good.error_share_o.iloc[0]) if len(good) else math.nan,
                 "error_share_o_prime": float(good.error_share_o_prime.iloc[0]) if len(good) else math.nan,
             })
         if rows and any(math.isfinite(r["learned"]) for r in rows):
             out.append({"noise": float(sigma), "rows": rows,
                         "max_share": _nanmax([max(r["error_share_o"], r["error_share_o_prime"]) for r in rows]),
-                        "max_ramp_gap": _nanmax([abs(r["ramp"] / r["learned"] - 1) for r in rows])})
+                        "max_ramp_gap": _nanmax([abs(r["ramp"] / r["learned"] - 1) for r in rows]),
+                        "sigma_o_inv_end": float(np.nanmean([r["sigma_o_inv_end"] for r in rows])),
+                        "ramp_sigma_o_inv_end": float(np.nanmean([r["ramp_sigma_o_inv_end"] for r in rows]))})
     return out
 
 
@@ -210,6 +215,18 @@ def robot_tables(table, reading) -> list[dict]:
     return out
 
 
+def _pace(table, run) -> dict:
+    """How many runs this start simulated, the simulated time of all of them, and a start from
+    nothing estimated at the median pace of the runs (wall s per simulated s) on the workers:
+    the runs finished over several starts at different loads, so their summed wall time is not it."""
+    done = table[table.status.isin(["complete", "diverged"])].drop_duplicates("run_id")
+    simulated = float(done.duration.sum())
+    pace = float(np.median(done.wall_time / done.duration)) if len(done) else math.nan
+    workers = run["workers"] or 2
+    return {"ran": run.get("ran"), "simulated": simulated, "pace": pace,
+            "scratch_minutes": simulated * pace / workers / 60, "scratch_workers": workers}
+
+
 def facts(table, run) -> dict:
     """Everything the report states, computed from the table and ``run.json``."""
     baseline, best = tuple(run["baseline"]), tuple(run["best"])
@@ -255,9 +272,65 @@ def facts(table, run) -> dict:
         "failed": int(table.drop_duplicates("run_id").status.isin(["diverged", "error"]).sum()),
         "not_run": int((table.drop_duplicates("run_id").status == "not_run").sum()),
         "cpu": float(table.drop_duplicates("run_id").wall_time.sum()),
+        **_pace(table, run),
         "profile": run["profile"], "axes": run["axes"], "workers": run["workers"], "wall": run["wall"],
         "nice": run.get("nice"),
     }
+
+
+SPREAD = 1e-3   # a seed interval wider than this (rad) is named in the README's summary
+
+
+def summary(f) -> dict:
+    """The numbers of the README's protocol bullet, picked from the report's facts ``f``
+    (so the bullet states nothing the committed ``protocol.json`` does not hold)."""
+    def at(name):
+        rows = f["cases"][name]
+        tab = lambda t: [r for r in rows if r["table"] == t]  # noqa: E731
+        ctl = [r for r in rows if r["table"] in ("I", "II")]
+        spread = [{"case": r["case"], "updates": u, **r[f"mae_mu_{u}"]} for r in rows for u in UPDATES
+                  if r[f"mae_mu_{u}"]["n"] > 1 and r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] > SPREAD]
+        narrow = [r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] for r in rows for u in UPDATES
+                  if r[f"mae_mu_{u}"]["n"] > 1 and r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] <= SPREAD]
+        span = lambda rs, key: [min(r[key]["mean"] for r in rs), max(r[key]["mean"] for r in rs)] if rs else []  # noqa: E731
+        pspan = lambda rs, k: [min(r["paper"][k] for r in rs), max(r["paper"][k] for r in rs)] if rs else []  # noqa: E731
+        controls = f["controls"][name]
+        verdicts = {}
+        for r in controls:
+            verdicts.setdefault(r["verdict"], []).append(r["case"])
+        gaps = lambda key: [r[key] for r in controls if math.isfinite(r[key])]  # noqa: E731
+        noise = f["noise"][name]
+        ideal = next((rt for rt in f["robots"][name] if rt["robot"] == "ideal"), None)
+        robots = []
+        for rt in f["robots"][name]:
+            if ideal is None or rt["robot"] == "ideal":
+                continue
+            entry = {"robot": rt["robot"]}
+            for u in UPDATES:
+                pairs = [(abs(r[u] / i[u] - 1), r, i) for r, i in zip(rt["rows"], ideal["rows"])
+                         if math.isfinite(r[u]) and math.isfinite(i[u]) and i[u] > 0]
+                worst = max(pairs, key=lambda x: x[0], default=None)
+                entry[u] = None if worst is None else {"change": worst[0], "case": worst[1]["case"],
+                                                       "ours": worst[1][u], "ideal": worst[2][u]}
+            robots.append(entry)
+        return {
+            "name": name, "seeds": min((r[f"mae_mu_{u}"]["n"] for r in rows for u in UPDATES), default=0),
+            "tuned": rows[0] if rows else None,
+            "learned_span": span(ctl, "mae_mu_learned"), "learned_paper": pspan(ctl, 1),
+            "none_span_III": span(tab("III"), "mae_mu_none"), "learned_span_III": span(tab("III"), "mae_mu_learned"),
+            "paper_none_III": pspan(tab("III"), 0), "paper_learned_III": pspan(tab("III"), 1),
+            "spread": spread, "narrow": max(narrow) if narrow else math.nan,
+            "verdicts": verdicts, "ramp_gap": max((abs(g) for g in gaps("ramp_vs_learned")), default=math.nan),
+            "fixed_gaps": gaps("fixed_vs_learned"),
+            "noise": [{k: n[k] for k in ("noise", "max_share", "max_ramp_gap", "sigma_o_inv_end",
+                                         "ramp_sigma_o_inv_end")} for n in noise],
+            "robots": robots,
+        }
+
+    return {"scores": f["scores"], "baseline": f["baseline"], "best": f["best"], "baseline_score": f["baseline_score"],
+            "consistent": f["consistent"], "best_worst": f["best_worst"], "runs": f["runs"], "profile": f["profile"],
+            "readings": [at(n) for n in f["readings"]], "held_out": f["held_out"], "axes": f["axes"],
+            "scratch_minutes": f.get("scratch_minutes")}
 
 
 def write_report(out_dir: str, markdown_path: str) -> None:
@@ -285,9 +358,11 @@ def write_report(out_dir: str, markdown_path: str) -> None:
             out.write(text)
 
     write_atomic(markdown_path, write)
-    results = os.path.join(os.path.dirname(os.path.abspath(markdown_path)), "results.md")
+    docs = os.path.dirname(os.path.abspath(markdown_path))
+    results = os.path.join(docs, "results.md")
     if os.path.exists(results) and not run["profile"] == "quick":
         _update_results(results, render("protocol_results.md", f=f))
+        _update_between(os.path.join(os.path.dirname(docs), "README.md"), readme_block(f), README_BEGIN, README_END)
     print(f"wrote {markdown_path} and {out_dir}/ ({f['runs']} runs)")
 
 
@@ -306,6 +381,42 @@ def refresh_results(results_path: str, protocol_dir: str | None = None) -> None:
             f = from_json_safe(json.load(saved))
         if f["profile"] != "quick":
             _update_results(results_path, render("protocol_results.md", f=f))
+
+
+README_BEGIN, README_END = "<!-- protocol summary: begin", "<!-- protocol summary: end -->"
+
+
+def readme_block(f) -> str:
+    """The README's protocol bullet (between its markers), from the report's facts."""
+    from drake_aic.experiments.report import render
+
+    import textwrap
+
+    chunks = [" ".join(c.split()) for c in render("protocol_readme.md", s=summary(f)).split("§§")]
+    wrap = lambda text, first, rest: textwrap.fill(text, 88, initial_indent=first, subsequent_indent=rest,  # noqa: E731
+                                                   break_long_words=False, break_on_hyphens=False)
+    lines = [wrap(chunks[0], "- ", "  ")] + [wrap(c, "  - ", "    ") for c in chunks[1:] if c]
+    return "\n".join([f"{README_BEGIN} (written by `drake-aic reproduce protocol` from docs/protocol/protocol.json; "
+                      "do not edit by hand) -->", *lines, README_END])
+
+
+def _update_between(path: str, block: str, begin: str, end: str) -> None:
+    """Puts ``block`` between the markers of ``path``; a file without both is left alone."""
+    from drake_aic.runs.outputs import write_atomic
+
+    if not os.path.exists(path):
+        return
+    with open(path) as f:
+        text = f.read()
+    if begin not in text or end not in text:
+        return
+    text = text[: text.index(begin)] + block + text[text.index(end) + len(end):]
+
+    def write(out_path):
+        with open(out_path, "w") as out:
+            out.write(text)
+
+    write_atomic(path, write)
 
 
 def _update_results(path: str, block: str) -> None:

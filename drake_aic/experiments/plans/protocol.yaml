@@ -41,7 +41,9 @@ robots:
 # Controls for learning (Table I/II cases, both readings): (a) the gains fixed at the
 # learned run's final Σ_o⁻¹, Σ_o'⁻¹, τ⁻¹; (b) the time ramp; (c) sensor noise (rad, rad/s),
 # learning and the ramp at each level.
-noise: [1.0e-4, 1.0e-3, 1.0e-2, 1.0e-1]   # 0.1: our addition, where ⟨P ε²⟩ starts to matter
+# 0.1 and 0.3 are our additions: at the issue's levels ⟨P ε²⟩ stays ≪ 1 over these runs (P ends
+# near 5.7 on the 30 s schedule, so 1/⟨ε²⟩ binds only once ε nears 1/√5.7 ≈ 0.4 rad).
+noise: [1.0e-4, 1.0e-3, 1.0e-2, 1.0e-1, 3.0e-1]
 # A case counts as a clock when both controls are within this fraction of the learned MAE.
 clock_tolerance: 0.02
 
@@ -67,7 +69,7 @@ stability:
     franka_like_no_inertia: {robot.effects: franka_like, robot.reflected_inertia: none}
 
 # Profiles: smaller runs of the same study (the report lists what a profile cut from the
-# axes above). On this shared 2-core machine the full plan takes several hours; `core` is
+# axes above; docs/protocol.md states how long a start from nothing takes). `core` is
 # the baseline's schedule with the controls and the reflected inertia (what fitted in one
 # session), `reduced` adds the whole time base and the rest at fewer values, with 10 seeds a cell on
 # the baseline's schedule; `best` holds what
