@@ -186,6 +186,8 @@ def held_out(table, reading) -> list[dict]:
         chosen = min(pairs, key=lambda p: (choose[p], p))
         oracle = min(pairs, key=lambda p: (score[p], p))
         ks, kt = sorted(set(t.kappa_sigma)), sorted(set(t.kappa_tau))
+        # How close the choice of κ_τ is: the runner-up κ_τ at the chosen κ_σ and its choose mean.
+        runner = min((p for p in pairs if p[0] == chosen[0] and p != chosen), key=lambda p: (choose[p], p), default=None)
         out.append({
             "choose": split["choose"], "score": split["score"], "chosen": list(chosen),
             "chosen_choose_mean": choose[chosen], "chosen_score_mean": score[chosen],
@@ -193,6 +195,8 @@ def held_out(table, reading) -> list[dict]:
             "oracle": list(oracle), "oracle_score_mean": score[oracle],
             "at_edge": bool((len(ks) > 1 and chosen[0] in (ks[0], ks[-1]))
                             or (len(kt) > 1 and chosen[1] in (kt[0], kt[-1]))),
+            "runner_up_kappa_tau": runner[1] if runner else math.nan,
+            "runner_up_gap": choose[runner] - choose[chosen] if runner else math.nan,
             "grid": [{"kappa_sigma": p[0], "kappa_tau": p[1], "choose": choose[p], "score": score[p]} for p in pairs],
         })
     return out

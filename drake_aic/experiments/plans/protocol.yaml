@@ -54,7 +54,7 @@ seeds: 10
 # reading); a pair is chosen by the lowest mean MAE (metric above) on `choose` and scored
 # on `score`. κ_τ reaches past the old grid's edge 0.01.
 rates:
-  kappa_sigma: [0.3, 1.0, 3.0]
+  kappa_sigma: [0.1, 0.3, 1.0, 3.0]   # 0.1: below 0.3, which both splits chose at the edge of [0.3, 3]
   kappa_tau: [0.001, 0.003, 0.01, 0.1, 1.0]
   splits:
     - {choose: [I], score: [II, III]}
