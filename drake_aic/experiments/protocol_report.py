@@ -112,17 +112,18 @@ def controls(table, reading) -> list[dict]:
         row["ramp_vs_learned"] = m["ramp"] / m["learned"] - 1
         tol = PLAN["clock_tolerance"]
         fixed, ramp_gap = (abs(g) for g in (row["fixed_vs_learned"], row["ramp_vs_learned"]))
-        # "clock" needs both controls within tol; one control that departs is enough for "not a
-        # clock"; the ramp alone within tol (the fixed control not run) is "clock by the ramp only".
-        ran = [g for g in (fixed, ramp_gap) if math.isfinite(g)]
-        if not ran:
-            row["verdict"] = "not run"
-        elif max(ran) > tol:
-            row["verdict"] = "not a clock"
-        elif len(ran) == 2:
-            row["verdict"] = "clock"
+        # The ramp tells whether the errors enter the precision law at all: beyond tol they
+        # steer it ("adaptation"). Within tol, the fixed gains tell whether the end values
+        # suffice ("clock") or the time path of the gains matters ("clock; the path matters").
+        if not math.isfinite(ramp_gap):
+            row["verdict"] = "not run" if not math.isfinite(fixed) else \
+                ("clock by the fixed gains only" if fixed <= tol else "undecided (no ramp)")
+        elif ramp_gap > tol:
+            row["verdict"] = "adaptation"
+        elif not math.isfinite(fixed):
+            row["verdict"] = "clock by the ramp only"
         else:
-            row["verdict"] = "clock by the ramp only" if math.isfinite(ramp_gap) else "clock by the fixed gains only"
+            row["verdict"] = "clock" if fixed <= tol else "clock; the path matters"
         row["clock"] = row["verdict"] == "clock"
         rows.append(row)
     return rows
@@ -245,7 +246,8 @@ def facts(table, run) -> dict:
                         if c["ratio"] > 0 and math.isfinite(c["ratio"]) else -math.inf)
     control_rows = {n: controls(table, r) for n, r in zip(names, readings)}
     clock = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "clock"]
-    adaptive = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "not a clock"]
+    adaptive = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "adaptation"]
+    path = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"] == "clock; the path matters"]
     partial = [f"{r['case']}, {n}" for n in names for r in control_rows[n] if r["verdict"].startswith("clock by")]
     tol = PLAN["clock_tolerance"]
     fixed_readings = [n for n in names if any(math.isfinite(r["mae_mu"]["fixed"]) for r in control_rows[n])]
@@ -264,10 +266,11 @@ def facts(table, run) -> dict:
         "readings": names,
         "cases": {n: case_tables(table, r) for n, r in zip(names, readings)},
         "controls": control_rows, "clock_cases": clock, "adaptive_cases": adaptive, "partial_cases": partial,
+        "path_cases": path,
         "fixed_readings": fixed_readings, "fixed_as_well": fixed_as_well, "fixed_worse": fixed_worse,
         "fixed_ran": any(math.isfinite(r["mae_mu"]["fixed"]) for n in names for r in control_rows[n]),
         "readings_run": [_name((x["segment_length"], x["start"])) for x in scores],
-        "control_cases": len(clock) + len(adaptive) + len(partial), "max_share": _nanmax(shares),
+        "control_cases": len(clock) + len(adaptive) + len(partial) + len(path), "max_share": _nanmax(shares),
         "noise": {n: noise_levels(table, r) for n, r in zip(names, readings)},
         "held_out": held_out(table, baseline),
         "robots": {n: robot_tables(table, r) for n, r in zip(names, readings)},
