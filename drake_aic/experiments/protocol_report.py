@@ -52,6 +52,13 @@ def _value(t, metric):
     return float(t[metric].iloc[0]) if len(t) else math.nan
 
 
+def _end(t, column):
+    """The mean over the joints of the per-joint end values in ``column`` of the single
+    complete run in ``t`` (NaN when none or not complete)."""
+    t = t[t.status == "complete"]
+    return _mean_end(t[column].iloc[0]) if len(t) else math.nan
+
+
 def _cases_run(table):
     """The cases of Tables I–III that the table has runs of, in the paper's order."""
     present = set(table.case)
@@ -100,13 +107,11 @@ def controls(table, reading) -> list[dict]:
             row[metric] = {u: _value(_sel(table, updates=u, part=part, **at), metric)
                            for u, part in (("none", ("time_base", "robots")), ("learned", ("time_base", "robots")),
                                            ("fixed", "fixed"), ("ramp", "noise"))}
-        good = learned[learned.status == "complete"]
-        row["sigma_o_inv_end"] = _mean_end(good.sigma_o_inv_end.iloc[0]) if len(good) else math.nan
-        row["sigma_o_prime_inv_end"] = _mean_end(good.sigma_o_prime_inv_end.iloc[0]) if len(good) else math.nan
-        good_ramp = ramp[ramp.status == "complete"]
-        row["ramp_sigma_o_inv_end"] = _mean_end(good_ramp.sigma_o_inv_end.iloc[0]) if len(good_ramp) else math.nan
-        row["error_share_o"] = float(good.error_share_o.iloc[0]) if len(good) else math.nan
-        row["error_share_o_prime"] = float(good.error_share_o_prime.iloc[0]) if len(good) else math.nan
+        row["sigma_o_inv_end"] = _end(learned, "sigma_o_inv_end")
+        row["sigma_o_prime_inv_end"] = _end(learned, "sigma_o_prime_inv_end")
+        row["ramp_sigma_o_inv_end"] = _end(ramp, "sigma_o_inv_end")
+        row["error_share_o"] = _value(learned, "error_share_o")
+        row["error_share_o_prime"] = _value(learned, "error_share_o_prime")
         m = row[PLAN["match"]["metric"]]
         row["fixed_vs_learned"] = m["fixed"] / m["learned"] - 1
         row["ramp_vs_learned"] = m["ramp"] / m["learned"] - 1
@@ -144,16 +149,13 @@ def noise_levels(table, reading) -> list[dict]:
             if _sel(table, **at).empty:
                 continue
             learned = _sel(table, updates="learned", **at)
-            good = learned[learned.status == "complete"]
-            ramp = _sel(table, updates="ramp", **at)
-            good_ramp = ramp[ramp.status == "complete"]
             rows.append({
                 "case": c.label,
                 **{u: _value(_sel(table, updates=u, **at), metric) for u in ("none", "learned", "ramp")},
-                "sigma_o_inv_end": _mean_end(good.sigma_o_inv_end.iloc[0]) if len(good) else math.nan,
-                "ramp_sigma_o_inv_end": _mean_end(good_ramp.sigma_o_inv_end.iloc[0]) if len(good_ramp) else math.nan,
-                "error_share_o": float(good.error_share_o.iloc[0]) if len(good) else math.nan,
-                "error_share_o_prime": float(good.error_share_o_prime.iloc[0]) if len(good) else math.nan,
+                "sigma_o_inv_end": _end(learned, "sigma_o_inv_end"),
+                "ramp_sigma_o_inv_end": _end(_sel(table, updates="ramp", **at), "sigma_o_inv_end"),
+                "error_share_o": _value(learned, "error_share_o"),
+                "error_share_o_prime": _value(learned, "error_share_o_prime"),
             })
         if rows and any(math.isfinite(r["learned"]) for r in rows):
             out.append({"noise": float(sigma), "rows": rows,
@@ -295,10 +297,10 @@ def summary(f) -> dict:
         rows = f["cases"][name]
         tab = lambda t: [r for r in rows if r["table"] == t]  # noqa: E731
         ctl = [r for r in rows if r["table"] in ("I", "II")]
-        spread = [{"case": r["case"], "updates": u, **r[f"mae_mu_{u}"]} for r in rows for u in UPDATES
-                  if r[f"mae_mu_{u}"]["n"] > 1 and r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] > SPREAD]
-        narrow = [r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] for r in rows for u in UPDATES
-                  if r[f"mae_mu_{u}"]["n"] > 1 and r[f"mae_mu_{u}"]["hi"] - r[f"mae_mu_{u}"]["lo"] <= SPREAD]
+        cells = [{"case": r["case"], "updates": u, **r[f"mae_mu_{u}"]} for r in rows for u in UPDATES
+                 if r[f"mae_mu_{u}"]["n"] > 1]
+        spread = [c for c in cells if c["hi"] - c["lo"] > SPREAD]
+        narrow = [c["hi"] - c["lo"] for c in cells if c["hi"] - c["lo"] <= SPREAD]
         span = lambda rs, key: [min(r[key]["mean"] for r in rs), max(r[key]["mean"] for r in rs)] if rs else []  # noqa: E731
         pspan = lambda rs, k: [min(r["paper"][k] for r in rs), max(r["paper"][k] for r in rs)] if rs else []  # noqa: E731
         controls = f["controls"][name]
@@ -395,9 +397,9 @@ README_BEGIN, README_END = "<!-- protocol summary: begin", "<!-- protocol summar
 
 def readme_block(f) -> str:
     """The README's protocol bullet (between its markers), from the report's facts."""
-    from drake_aic.experiments.report import render
-
     import textwrap
+
+    from drake_aic.experiments.report import render
 
     chunks = [" ".join(c.split()) for c in render("protocol_readme.md", s=summary(f)).split("§§")]
     wrap = lambda text, first, rest: textwrap.fill(text, 88, initial_indent=first, subsequent_indent=rest,  # noqa: E731
@@ -407,21 +409,25 @@ def readme_block(f) -> str:
                       "do not edit by hand) -->", *lines, README_END])
 
 
-def _update_between(path: str, block: str, begin: str, end: str) -> None:
-    """Puts ``block`` between the markers of ``path``; a file without both is left alone."""
+def _update_between(path: str, block: str, begin: str, end: str, *, append: bool = False) -> None:
+    """Puts ``block`` between the markers ``begin`` … ``end`` of ``path``; without both
+    markers, at the file's end if ``append``, else the file is left alone (as is a missing file)."""
     from drake_aic.runs.outputs import write_atomic
 
     if not os.path.exists(path):
         return
     with open(path) as f:
         text = f.read()
-    if begin not in text or end not in text:
+    if begin in text and end in text:
+        text = text[: text.index(begin)] + block.rstrip("\n") + text[text.index(end) + len(end):]
+    elif append:
+        text = text.rstrip("\n") + "\n\n" + block
+    else:
         return
-    text = text[: text.index(begin)] + block + text[text.index(end) + len(end):]
 
     def write(out_path):
         with open(out_path, "w") as out:
-            out.write(text)
+            out.write(text if text.endswith("\n") else text + "\n")
 
     write_atomic(path, write)
 
@@ -429,17 +435,4 @@ def _update_between(path: str, block: str, begin: str, end: str) -> None:
 def _update_results(path: str, block: str) -> None:
     """Puts ``block`` (the baseline's schedule beside the best-matching reading) into
     ``docs/results.md`` between its markers, or at its end the first time."""
-    from drake_aic.runs.outputs import write_atomic
-
-    with open(path) as f:
-        text = f.read()
-    if BEGIN in text and END in text:
-        text = text[: text.index(BEGIN)] + block.rstrip("\n") + text[text.index(END) + len(END):]
-    else:
-        text = text.rstrip("\n") + "\n\n" + block
-
-    def write(out_path):
-        with open(out_path, "w") as out:
-            out.write(text if text.endswith("\n") else text + "\n")
-
-    write_atomic(path, write)
+    _update_between(path, block, BEGIN, END, append=True)
